@@ -1,0 +1,84 @@
+"""One small name -> class registry, used by every plug-in family.
+
+Configs name plug-ins by short names ("flow", "unet1d", "pusht"); the registry turns a
+name into a class and, for an unknown name, says which names exist. Each family lists
+the modules that register into it, so `get` works without the caller importing them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from typing import Any, Callable, Iterable
+
+
+class Registry:
+    def __init__(self, kind: str, modules: Iterable[str] = ()):
+        self.kind = kind
+        self._modules = tuple(modules)
+        self._classes: dict[str, type] = {}
+        self._imported = False
+
+    def register(self, name: str) -> Callable[[type], type]:
+        def decorator(cls: type) -> type:
+            if name in self._classes and self._classes[name] is not cls:
+                raise ValueError(
+                    f"{self.kind} name {name!r} is already registered to "
+                    f"{self._classes[name].__module__}.{self._classes[name].__qualname__}; "
+                    f"pick another name for {cls.__module__}.{cls.__qualname__}"
+                )
+            self._classes[name] = cls
+            return cls
+
+        return decorator
+
+    def _import_members(self) -> None:
+        if not self._imported:
+            self._imported = True
+            for module in self._modules:
+                importlib.import_module(module)
+
+    def get(self, name: str) -> type:
+        self._import_members()
+        if name not in self._classes:
+            raise KeyError(
+                f"unknown {self.kind} {name!r}; valid {self.kind} names are: {', '.join(self.names())}"
+            )
+        return self._classes[name]
+
+    def names(self) -> list[str]:
+        self._import_members()
+        return sorted(self._classes)
+
+    def build(self, name: str, kwargs: dict[str, Any] | None = None, **extra: Any) -> Any:
+        """Instantiate `name` with config `kwargs` (+ `extra` filled in by code).
+
+        A misspelled or unknown keyword is reported with the accepted ones instead of a
+        bare TypeError from deep inside the constructor.
+        """
+        cls = self.get(name)
+        kwargs = dict(kwargs or {})
+        params = inspect.signature(cls.__init__).parameters
+        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        accepted = [p for p in params if p not in ("self",) and params[p].kind is not inspect.Parameter.VAR_KEYWORD]
+        unknown = sorted(k for k in kwargs if k not in params)
+        if unknown and not takes_any:
+            raise TypeError(
+                f"{self.kind} {name!r} got unknown option(s) {unknown}; "
+                f"accepted options are: {', '.join(a for a in accepted if a not in extra)}"
+            )
+        clash = sorted(set(kwargs) & set(extra))
+        if clash:
+            raise TypeError(
+                f"{self.kind} {name!r}: option(s) {clash} are set by affordflow from the data; "
+                "remove them from the config"
+            )
+        return cls(**kwargs, **extra)
+
+
+SAMPLERS = Registry("sampler", ["affordflow.policies.samplers"])
+NETWORKS = Registry("network", ["affordflow.nn"])
+OBS_ENCODERS = Registry("obs_encoder", ["affordflow.nn"])
+DATAMODULES = Registry("datamodule", ["affordflow.datamodules"])
+ENVS = Registry("env", ["affordflow.envs"])
+AFFORDANCE_METHODS = Registry("affordance_method", ["affordflow.peft"])
