@@ -76,9 +76,16 @@ class Registry:
         return cls(**kwargs, **extra)
 
 
-SAMPLERS = Registry("sampler", ["affordflow.policies.samplers"])
-NETWORKS = Registry("network", ["affordflow.nn"])
-OBS_ENCODERS = Registry("obs_encoder", ["affordflow.nn"])
-DATAMODULES = Registry("datamodule", ["affordflow.datamodules"])
-ENVS = Registry("env", ["affordflow.envs"])
+# Each family lists the modules that register into it; `get` imports them on first use.
+SAMPLERS = Registry(
+    "sampler",
+    [f"affordflow.policies.samplers.{m}" for m in ("flow", "ddpm", "ddim", "score", "regression")],
+)
+NETWORKS = Registry("network", ["affordflow.nn.unet1d", "affordflow.nn.transformer1d"])
+OBS_ENCODERS = Registry("obs_encoder", ["affordflow.nn.obs_encoders"])
+DATAMODULES = Registry(
+    "datamodule",
+    [f"affordflow.datamodules.{m}" for m in ("pusht", "adl", "robomimic", "kitchen")],
+)
+ENVS = Registry("env", [f"affordflow.envs.{m}" for m in ("pusht", "kitchen", "robosuite_envs")])
 AFFORDANCE_METHODS = Registry("affordance_method", ["affordflow.peft"])

@@ -1,0 +1,1 @@
+"""Datamodules: each reads one dataset format and yields policy or affordance batches."""

@@ -1,0 +1,127 @@
+"""Windowed sampling of demonstration sequences (the Diffusion Policy convention).
+
+A demonstration dataset is a dict of arrays with one row per time step, concatenated
+over episodes, plus `episode_ends` (exclusive end index of each episode). A training
+sample is a window of `horizon` consecutive steps from one episode:
+
+    obs    = the first `n_obs_steps` frames of the window
+    action = all `horizon` actions of the window
+
+Windows may start up to `n_obs_steps - 1` steps before an episode and end up to
+`n_action_steps - 1` steps after it; missing frames repeat the episode's first/last
+frame (edge padding), so the policy sees the same thing at the start of a rollout.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+
+def split_episodes(
+    n_episodes: int, val_ratio: float, seed: int = 0, max_train_episodes: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random train/val split by whole episodes; returns two boolean masks."""
+    if not 0.0 <= val_ratio < 1.0:
+        raise ValueError(f"val_ratio must be in [0, 1), got {val_ratio}")
+    if n_episodes < 1:
+        raise ValueError("the dataset has no episodes")
+    rng = np.random.default_rng(seed)
+    n_val = min(max(1, round(n_episodes * val_ratio)), n_episodes - 1) if val_ratio > 0 and n_episodes > 1 else 0
+    order = rng.permutation(n_episodes)
+    val_mask = np.zeros(n_episodes, dtype=bool)
+    val_mask[order[:n_val]] = True
+    train_mask = ~val_mask
+    if max_train_episodes is not None:
+        if max_train_episodes < 1:
+            raise ValueError(f"max_train_episodes must be >= 1 or null, got {max_train_episodes}")
+        train_ids = np.flatnonzero(train_mask)
+        keep = rng.permutation(train_ids)[:max_train_episodes]
+        train_mask = np.zeros(n_episodes, dtype=bool)
+        train_mask[keep] = True
+    return train_mask, val_mask
+
+
+def window_indices(
+    episode_ends: np.ndarray, episode_mask: np.ndarray, horizon: int, pad_before: int, pad_after: int
+) -> np.ndarray:
+    """All (start, end) pairs of windows, as absolute step indices that may run past the
+    episode; rows are (window_start, episode_start, episode_end)."""
+    episode_ends = np.asarray(episode_ends, dtype=np.int64)
+    if len(episode_mask) != len(episode_ends):
+        raise ValueError(f"episode_mask has {len(episode_mask)} entries for {len(episode_ends)} episodes")
+    rows = []
+    start = 0
+    for end, keep in zip(episode_ends, episode_mask):
+        if end <= start:
+            raise ValueError(f"episode_ends must be strictly increasing, got ... {start}, {end} ...")
+        if keep:
+            # the window [s, s + horizon) must overlap the episode by at least one step
+            # and stay within the allowed padding on either side
+            first = start - pad_before
+            last = end - horizon + pad_after
+            for s in range(first, max(first, last) + 1):
+                rows.append((s, start, end))
+        start = int(end)
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 3)
+
+
+class WindowedDataset(Dataset):
+    """Windows over a dict of per-step arrays; items are {"obs": {k: (To, ...)}, "action": (Tp, Da)}."""
+
+    def __init__(
+        self,
+        arrays: dict[str, np.ndarray],
+        episode_ends: np.ndarray,
+        episode_mask: np.ndarray,
+        obs_keys: Sequence[str],
+        action_key: str,
+        n_obs_steps: int,
+        horizon: int,
+        n_action_steps: int,
+    ):
+        if n_obs_steps > horizon:
+            raise ValueError(f"n_obs_steps ({n_obs_steps}) must not exceed horizon ({horizon})")
+        if n_obs_steps - 1 + n_action_steps > horizon:
+            raise ValueError(
+                f"n_obs_steps - 1 + n_action_steps ({n_obs_steps - 1 + n_action_steps}) must not exceed "
+                f"horizon ({horizon}): the executed actions must lie inside the predicted chunk"
+            )
+        missing = [k for k in [*obs_keys, action_key] if k not in arrays]
+        if missing:
+            raise KeyError(f"dataset has no key(s) {missing}; available keys: {sorted(arrays)}")
+        n_steps = int(episode_ends[-1])
+        for key in [*obs_keys, action_key]:
+            if len(arrays[key]) != n_steps:
+                raise ValueError(f"array {key!r} has {len(arrays[key])} rows, episode_ends says {n_steps}")
+        self.arrays = arrays
+        self.obs_keys = list(obs_keys)
+        self.action_key = action_key
+        self.n_obs_steps = n_obs_steps
+        self.horizon = horizon
+        self.windows = window_indices(episode_ends, episode_mask, horizon, n_obs_steps - 1, n_action_steps - 1)
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def _steps(self, index: int, length: int) -> np.ndarray:
+        window_start, episode_start, episode_end = self.windows[index]
+        steps = np.arange(window_start, window_start + length)
+        return np.clip(steps, episode_start, episode_end - 1)  # edge padding
+
+    def __getitem__(self, index: int) -> dict:
+        obs_steps = self._steps(index, self.n_obs_steps)
+        action_steps = self._steps(index, self.horizon)
+        obs = {key: torch.from_numpy(_as_float(self.arrays[key][obs_steps])) for key in self.obs_keys}
+        action = torch.from_numpy(np.asarray(self.arrays[self.action_key][action_steps], dtype=np.float32))
+        return {"obs": obs, "action": action}
+
+
+def _as_float(values: np.ndarray) -> np.ndarray:
+    # uint8 images (N, H, W, C) become float CHW in [0, 1]; everything else float32
+    if values.dtype == np.uint8:
+        return np.ascontiguousarray(np.moveaxis(values, -1, -3), dtype=np.float32) / 255.0
+    return np.asarray(values, dtype=np.float32)

@@ -1,0 +1,202 @@
+"""The policy LightningModule: observation encoder + network + sampler.
+
+    obs (B, To, ...) --normalize--> encoder --> global condition (B, C)
+    sampler.loss(network, normalized action chunk (B, Tp, Da), condition)   training
+    sampler.sample(network, (B, Tp, Da), condition) --unnormalize--> actions  inference
+
+Closed loop (Diffusion Policy convention): the chunk covers Tp steps starting at the
+first observed step; the Ta actions executed start at the last observed step, i.e.
+`chunk[:, To - 1 : To - 1 + Ta]`. For open-loop trajectory prediction (ADL) To = 1 and
+Ta = Tp, so the whole chunk is returned.
+
+Every constructor argument is plain data, so `Policy.load_from_checkpoint(path)` rebuilds
+the policy with no dataset: the normalizer and the EMA weights live in the checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from affordflow.registry import NETWORKS, OBS_ENCODERS, SAMPLERS
+
+from .ema import EMA
+from .normalizer import Normalizer
+
+
+def _is_lowdim(shape: tuple[int, ...]) -> bool:
+    return len(shape) == 1
+
+
+class Policy(L.LightningModule):
+    def __init__(
+        self,
+        shapes: dict[str, list[int]],
+        action_dim: int,
+        n_obs_steps: int = 2,
+        horizon: int = 16,
+        n_action_steps: int = 8,
+        obs_encoder: str = "lowdim",
+        obs_encoder_kwargs: dict[str, Any] | None = None,
+        network: str = "unet1d",
+        network_kwargs: dict[str, Any] | None = None,
+        sampler: str = "flow",
+        sampler_kwargs: dict[str, Any] | None = None,
+        lr: float = 1e-4,
+        weight_decay: float = 1e-6,
+        betas: tuple[float, float] = (0.95, 0.999),
+        warmup_steps: int = 500,
+        use_ema: bool = True,
+        ema_power: float = 0.75,
+        ema_max_decay: float = 0.9999,
+        val_sample_batches: int = 1,
+    ):
+        super().__init__()
+        self.save_hyperparameters()
+        if n_obs_steps < 1 or horizon < 1 or n_action_steps < 1:
+            raise ValueError("n_obs_steps, horizon and n_action_steps must all be >= 1")
+        if n_obs_steps - 1 + n_action_steps > horizon:
+            raise ValueError(
+                f"n_obs_steps - 1 + n_action_steps = {n_obs_steps - 1 + n_action_steps} exceeds horizon {horizon}: "
+                "the executed actions must lie inside the predicted chunk"
+            )
+        if not shapes:
+            raise ValueError("shapes must name at least one observation key, e.g. {agent_pos: [2]}")
+        self.shapes = {key: tuple(int(d) for d in shape) for key, shape in shapes.items()}
+        self.action_dim = int(action_dim)
+        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
+
+        lowdim = {key: shape for key, shape in self.shapes.items() if _is_lowdim(shape)}
+        self.normalizer = Normalizer({**lowdim, "action": (self.action_dim,)})
+        encoder = OBS_ENCODERS.build(obs_encoder, obs_encoder_kwargs, shapes=self.shapes, n_obs_steps=n_obs_steps)
+        net = NETWORKS.build(
+            network, network_kwargs, input_dim=self.action_dim, global_cond_dim=encoder.output_dim, horizon=horizon
+        )
+        self.model = nn.ModuleDict({"obs_encoder": encoder, "network": net})
+        self.sampler = SAMPLERS.build(sampler, sampler_kwargs)
+        self.ema = EMA(self.model, power=ema_power, max_decay=ema_max_decay) if use_ema else None
+
+    # ------------------------------------------------------------------ data
+    def setup(self, stage: str) -> None:
+        # fit the normalizer on the training data once; a resumed or loaded checkpoint
+        # brings its own statistics (restored after setup)
+        if stage == "fit" and not bool(self.normalizer.fitted):
+            datamodule = getattr(self.trainer, "datamodule", None)
+            if datamodule is None or not hasattr(datamodule, "get_normalizer_data"):
+                raise RuntimeError("Policy needs a datamodule with get_normalizer_data() to fit its normalizer")
+            self._check_data_shapes(datamodule)
+            self.normalizer.fit(datamodule.get_normalizer_data())
+
+    def _check_data_shapes(self, datamodule) -> None:
+        data_shapes = getattr(datamodule, "shapes", None)
+        if data_shapes is not None:
+            data_shapes = {k: tuple(v) for k, v in data_shapes.items()}
+            if data_shapes != self.shapes:
+                raise ValueError(f"model.shapes {self.shapes} do not match the data's observation shapes {data_shapes}")
+        data_action_dim = getattr(datamodule, "action_dim", None)
+        if data_action_dim is not None and int(data_action_dim) != self.action_dim:
+            raise ValueError(f"model.action_dim {self.action_dim} does not match the data's action_dim {data_action_dim}")
+
+    def _normalize_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        missing = [key for key in self.shapes if key not in obs]
+        if missing:
+            raise KeyError(f"observation lacks key(s) {missing}; the policy expects {sorted(self.shapes)}")
+        out = {}
+        for key, shape in self.shapes.items():
+            value = obs[key]
+            if tuple(value.shape[2:]) != shape or value.shape[1] != self.n_obs_steps:
+                raise ValueError(
+                    f"observation {key!r} has shape {tuple(value.shape)}; expected (B, {self.n_obs_steps}, "
+                    f"{', '.join(map(str, shape))})"
+                )
+            out[key] = self.normalizer.normalize(key, value) if _is_lowdim(shape) else value
+        return out
+
+    def _eval_model(self) -> nn.ModuleDict:
+        return self.ema.averaged if self.ema is not None else self.model
+
+    # -------------------------------------------------------------- training
+    def compute_loss(self, batch: dict, model: nn.ModuleDict) -> torch.Tensor:
+        cond = model["obs_encoder"](self._normalize_obs(batch["obs"]))
+        target = self.normalizer.normalize("action", batch["action"])
+        return self.sampler.loss(model["network"], target, cond)
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        loss = self.compute_loss(batch, self.model)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"training loss is {loss.item()} at step {self.global_step}; check the data for NaN/inf "
+                "and lower the learning rate"
+            )
+        self.log("train/loss", loss, prog_bar=True, batch_size=batch["action"].shape[0])
+        return loss
+
+    def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
+        if self.ema is not None:
+            self.ema.update(self.model, self.global_step)
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        batch_size = batch["action"].shape[0]
+        model = self._eval_model()
+        self.log("val/loss", self.compute_loss(batch, model), prog_bar=True, batch_size=batch_size)
+        if batch_idx < self.hparams.val_sample_batches:
+            predicted = self._sample(batch["obs"], model)
+            error = (predicted - batch["action"]).square().mean()
+            self.log("val/action_mse", error, batch_size=batch_size)
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.AdamW(
+            self.model.parameters(), lr=self.hparams.lr, betas=tuple(self.hparams.betas),
+            weight_decay=self.hparams.weight_decay,
+        )
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = min(self.hparams.warmup_steps, total // 2)
+
+        def lr_lambda(step: int) -> float:
+            # linear warm-up, then cosine decay to zero
+            if step < warmup:
+                return (step + 1) / warmup
+            progress = (step - warmup) / max(1, total - warmup)
+            return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    # ------------------------------------------------------------- inference
+    def _sample(self, obs: dict, model: nn.ModuleDict, num_steps: int | None = None,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+        cond = model["obs_encoder"](self._normalize_obs(obs))
+        shape = (cond.shape[0], self.horizon, self.action_dim)
+        chunk = self.sampler.sample(model["network"], shape, cond, num_steps=num_steps, generator=generator)
+        return self.normalizer.unnormalize("action", chunk)
+
+    @torch.no_grad()
+    def predict_chunk(self, obs: dict, num_steps: int | None = None,
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """The whole predicted chunk (B, Tp, Da) in raw action units."""
+        if not bool(self.normalizer.fitted):
+            raise RuntimeError("the policy's normalizer is not fitted: train it (fit) or load a trained checkpoint")
+        obs = {key: self._as_tensor(key, value) for key, value in obs.items()}
+        was_training = self.training
+        self.eval()
+        try:
+            return self._sample(obs, self._eval_model(), num_steps=num_steps, generator=generator)
+        finally:
+            self.train(was_training)
+
+    def _as_tensor(self, key: str, value) -> torch.Tensor:
+        value = value if torch.is_tensor(value) else torch.from_numpy(np.asarray(value))
+        dtype = torch.long if key == "task_id" else torch.float32
+        return value.to(self.device, dtype)
+
+    def predict_action(self, obs: dict, num_steps: int | None = None,
+                       generator: torch.Generator | None = None) -> torch.Tensor:
+        """Actions to execute (B, Ta, Da) in raw units, from obs of shape (B, To, ...)."""
+        chunk = self.predict_chunk(obs, num_steps=num_steps, generator=generator)
+        start = self.n_obs_steps - 1
+        return chunk[:, start : start + self.n_action_steps]

@@ -1,0 +1,96 @@
+"""Flow matching with the linear (rectified) path — Algorithm 1 of the paper.
+
+Training: x0 ~ N(0, I), x1 = a demonstrated action chunk, t ~ p(t) on [0, 1],
+x_t = t * x1 + (1 - t) * x0, and the network regresses the constant velocity
+v = x1 - x0 at (x_t, t).
+Sampling: start from x0 ~ N(0, I) (the same distribution as in training) and integrate
+dx/dt = v(x, t) from t = 0 to t = 1 with Euler or midpoint at any step count, or with
+an adaptive Dormand-Prince solver (torchdiffeq) that picks its own steps.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from affordflow.registry import SAMPLERS
+
+from .base import Sampler, check_steps, randn
+
+SOLVERS = ("euler", "midpoint", "dopri5")
+TIME_DISTRIBUTIONS = ("uniform", "logit_normal", "beta")
+
+
+@SAMPLERS.register("flow")
+class FlowMatching(Sampler):
+    def __init__(
+        self,
+        num_inference_steps: int = 16,
+        solver: str = "euler",
+        time_distribution: str = "uniform",
+        logit_normal_mean: float = 0.0,
+        logit_normal_std: float = 1.0,
+        beta_alpha: float = 1.5,
+        beta_beta: float = 1.0,
+        rtol: float = 1e-4,
+        atol: float = 1e-4,
+    ):
+        super().__init__()
+        if solver not in SOLVERS:
+            raise ValueError(f"flow: unknown solver {solver!r}; choose one of {SOLVERS}")
+        if time_distribution not in TIME_DISTRIBUTIONS:
+            raise ValueError(f"flow: unknown time_distribution {time_distribution!r}; choose one of {TIME_DISTRIBUTIONS}")
+        self.num_inference_steps = check_steps(num_inference_steps, "flow")
+        self.solver = solver
+        self.time_distribution = time_distribution
+        self.logit_normal = (logit_normal_mean, logit_normal_std)
+        self.beta = (beta_alpha, beta_beta)
+        self.rtol, self.atol = rtol, atol
+        self.last_nfe = 0  # network evaluations of the last sample() call
+
+    def sample_time(self, batch: int, like: torch.Tensor) -> torch.Tensor:
+        if self.time_distribution == "uniform":
+            return torch.rand(batch, device=like.device, dtype=like.dtype)
+        if self.time_distribution == "logit_normal":
+            mean, std = self.logit_normal
+            return torch.sigmoid(torch.randn(batch, device=like.device, dtype=like.dtype) * std + mean)
+        alpha, beta = self.beta
+        dist = torch.distributions.Beta(torch.tensor(alpha), torch.tensor(beta))
+        return dist.sample((batch,)).to(device=like.device, dtype=like.dtype)
+
+    def loss(self, network: nn.Module, target: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        x1 = target
+        x0 = torch.randn_like(x1)
+        t = self.sample_time(x1.shape[0], x1)
+        t_ = t.view(-1, *([1] * (x1.dim() - 1)))
+        x_t = t_ * x1 + (1.0 - t_) * x0
+        velocity = x1 - x0
+        return F.mse_loss(network(x_t, t, cond), velocity)
+
+    @torch.no_grad()
+    def sample(self, network, shape, cond, num_steps=None, generator=None):
+        x = randn(shape, cond, generator)
+        batch = shape[0]
+
+        def velocity(t: float | torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            self.last_nfe += 1
+            return network(x, torch.full((batch,), float(t), device=x.device, dtype=x.dtype), cond)
+
+        self.last_nfe = 0
+        if self.solver == "dopri5":
+            from torchdiffeq import odeint
+
+            times = torch.tensor([0.0, 1.0], device=x.device, dtype=x.dtype)
+            return odeint(velocity, x, times, method="dopri5", rtol=self.rtol, atol=self.atol)[-1]
+
+        steps = check_steps(num_steps or self.num_inference_steps, "flow")
+        dt = 1.0 / steps
+        for i in range(steps):
+            t = i * dt
+            if self.solver == "euler":
+                x = x + dt * velocity(t, x)
+            else:  # midpoint: evaluate the velocity half a step ahead
+                x_mid = x + 0.5 * dt * velocity(t, x)
+                x = x + dt * velocity(t + 0.5 * dt, x_mid)
+        return x

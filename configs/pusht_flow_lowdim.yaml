@@ -1,0 +1,34 @@
+# Flow-matching policy on Push-T keypoints (the paper's hyperparameters: To=2, Tp=16, Ta=8,
+# lr 1e-4, wd 1e-6), ConditionalUnet1D, Euler sampling with 16 steps at evaluation.
+seed_everything: 42
+model:
+  class_path: affordflow.policies.Policy
+  init_args:
+    shapes: {keypoint: [18], agent_pos: [2]}
+    action_dim: 2
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    obs_encoder: lowdim
+    network: unet1d
+    network_kwargs: {down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8}
+    sampler: flow
+    sampler_kwargs: {num_inference_steps: 16, solver: euler}
+    lr: 1.0e-4
+    weight_decay: 1.0e-6
+    warmup_steps: 500
+data:
+  class_path: affordflow.datamodules.pusht.PushTDataModule
+  init_args:
+    obs_type: keypoint
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    batch_size: 256
+    num_workers: 2
+trainer:
+  max_epochs: 3000
+  check_val_every_n_epoch: 50
+  gradient_clip_val: 1.0
+checkpoint:
+  every_n_epochs: 50

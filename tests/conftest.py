@@ -1,0 +1,23 @@
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+# tests never need the network or a wandb account
+os.environ.setdefault("WANDB_MODE", "disabled")
+os.environ.setdefault("MUJOCO_GL", "egl")
+# tiny models on a busy 2-core machine run far faster single-threaded
+torch.set_num_threads(1)
+
+REPO = Path(__file__).resolve().parents[1]
+PUSHT_ZARR = Path(
+    os.environ.get("AFFORDFLOW_PUSHT_ZARR", REPO.parent / "shared" / "data" / "pusht" / "pusht_cchi_v7_replay.zarr")
+)
+
+
+@pytest.fixture(scope="session")
+def pusht_zarr() -> Path:
+    if not PUSHT_ZARR.exists():
+        pytest.fail(f"the real Push-T dataset is missing at {PUSHT_ZARR}; set AFFORDFLOW_PUSHT_ZARR")
+    return PUSHT_ZARR
