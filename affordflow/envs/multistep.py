@@ -68,8 +68,10 @@ class MultiStepWrapper(gym.Wrapper):
         for _ in range(self.n_obs_steps):
             self._history.append(obs)
         self._steps = 0
-        self._max_score = float(info.get("score", 0.0))
-        self._success = bool(info.get("success", False))
+        # Max score and success count the steps the policy took, not the initial state
+        # (Diffusion Policy's Push-T "mean score" is the max over step rewards).
+        self._max_score = 0.0
+        self._success = False
         self.frames = [self.env.render()] if self.record_frames else []
         return self._stacked(), self._summary(info)
 

@@ -1,0 +1,297 @@
+"""Closed-loop evaluation of a policy in a simulator, and the Lightning callback that runs it.
+
+`evaluate_policy` runs `n_episodes` episodes on the fixed seeds `seed, seed + 1, ...` in
+a gymnasium SyncVectorEnv of `MultiStepWrapper(ENVS.build(env_name, env_kwargs))`. The
+vector env runs with autoreset disabled and works as a queue: when a sub-env finishes
+its episode, it is reset onto the next pending seed, so results do not depend on how
+many envs run side by side. Sub-envs with no episode left are reset once more only so
+that the vector env may keep stepping; their results are discarded.
+
+`RolloutCallback` calls it every N training epochs (and once at the end of training),
+logs `rollout/mean_max_score`, `rollout/mean_final_score`, `rollout/success_rate`,
+`rollout/n_episodes` and `rollout/crashed`, writes mp4s of the first episodes, and logs
+them to wandb when a WandbLogger is attached.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import closing
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from lightning.pytorch.loggers import WandbLogger
+
+from affordflow.callbacks.video import write_mp4
+from affordflow.envs.multistep import MultiStepWrapper
+from affordflow.metrics.coverage import aggregate
+from affordflow.registry import ENVS
+
+METRIC_PREFIX = "rollout/"
+
+
+def _as_numpy_actions(actions: Any, n_envs: int) -> np.ndarray:
+    if isinstance(actions, torch.Tensor):
+        actions = actions.detach().float().cpu().numpy()
+    actions = np.asarray(actions)
+    if actions.ndim != 3 or actions.shape[0] != n_envs:
+        raise ValueError(
+            f"predict_action must return actions of shape (B={n_envs}, n_action_steps, action_dim), "
+            f"got {actions.shape}"
+        )
+    return actions
+
+
+def evaluate_policy(
+    policy: Any,
+    env_name: str,
+    env_kwargs: dict[str, Any] | None = None,
+    n_episodes: int = 50,
+    seed: int = 100000,
+    n_envs: int = 1,
+    max_episode_steps: int = 300,
+    n_videos: int = 0,
+    on_episode_end: Callable[[int, int, dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run `n_episodes` closed-loop episodes of `policy` and return their metrics.
+
+    `policy` needs `n_obs_steps`, `n_action_steps` and `predict_action(obs) -> (B, Ta, Da)`
+    (obs: dict of numpy arrays `(B, n_obs_steps, ...)`); put it in eval mode before calling.
+    Returns the aggregate metrics (`mean_max_score`, `mean_final_score`, `success_rate`,
+    `n_episodes`), `"episodes"`: one dict per episode (seed, max_score, final_score,
+    success, steps), and `"videos"`: rendered frames of the first `n_videos` episodes.
+    `on_episode_end(n_done, n_episodes, episode)` is called as each episode finishes.
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    env_kwargs = dict(env_kwargs or {})
+    ENVS.get(env_name)  # unknown name: error listing the valid ones, before any env is built
+    n_envs = min(n_envs, n_episodes)
+
+    def make_env() -> gym.Env:
+        return MultiStepWrapper(
+            ENVS.build(env_name, env_kwargs),
+            n_obs_steps=policy.n_obs_steps,
+            n_action_steps=policy.n_action_steps,
+            max_episode_steps=max_episode_steps,
+        )
+
+    envs = gym.vector.SyncVectorEnv(
+        [make_env] * n_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
+    )
+    episodes: list[dict[str, Any] | None] = [None] * n_episodes
+    videos: list[list[np.ndarray] | None] = [None] * min(n_videos, n_episodes)
+    running = [-1] * n_envs  # episode index run by each sub-env; -1: idle
+    next_episode = 0
+    n_done = 0
+
+    def assign(env_index: int) -> int | None:
+        """Point sub-env `env_index` at the next pending episode; returns its seed (None: idle)."""
+        nonlocal next_episode
+        sub_env = envs.envs[env_index]
+        if next_episode < n_episodes:
+            running[env_index] = next_episode
+            sub_env.record_frames = next_episode < len(videos)
+            next_episode += 1
+            return seed + running[env_index]
+        running[env_index] = -1
+        sub_env.record_frames = False
+        return None
+
+    # the policy's own sampling noise is seeded too, so an evaluation is repeatable;
+    # fork_rng leaves the training run's random state untouched
+    with torch.random.fork_rng(), closing(envs):
+        torch.manual_seed(seed)
+        obs, _ = envs.reset(seed=[assign(i) for i in range(n_envs)])
+        while n_done < n_episodes:
+            actions = _as_numpy_actions(policy.predict_action(obs), n_envs)
+            obs, _, terminated, truncated, info = envs.step(actions)
+            finished = np.logical_or(terminated, truncated)
+            for i in np.flatnonzero(finished):
+                episode_index = running[i]
+                if episode_index < 0:
+                    continue  # idle sub-env
+                episode = {
+                    "episode": episode_index,
+                    "seed": seed + episode_index,
+                    "max_score": float(info["max_score"][i]),
+                    "final_score": float(info["score"][i]),
+                    "success": bool(info["success"][i]),
+                    "steps": int(info["steps"][i]),
+                }
+                episodes[episode_index] = episode
+                if episode_index < len(videos):
+                    videos[episode_index] = list(envs.envs[i].frames)
+                n_done += 1
+                if on_episode_end is not None:
+                    on_episode_end(n_done, n_episodes, episode)
+            if finished.any() and n_done < n_episodes:
+                seeds = [assign(i) if finished[i] else None for i in range(n_envs)]
+                obs, _ = envs.reset(seed=seeds, options={"reset_mask": finished})
+
+    metrics: dict[str, Any] = aggregate(
+        [e["max_score"] for e in episodes],
+        [e["final_score"] for e in episodes],
+        [e["success"] for e in episodes],
+    )
+    metrics["episodes"] = episodes
+    metrics["videos"] = videos
+    return metrics
+
+
+class RolloutCallback(pl.Callback):
+    """Evaluate the policy in closed loop every `every_n_epochs` training epochs.
+
+    Runs on global rank zero only, never during sanity checking or `fast_dev_run`.
+    The policy is put in eval mode under `torch.no_grad()` and its train/eval flags
+    are restored afterwards. Any exception during a rollout is printed with its
+    traceback and logged as a failed rollout (`rollout/crashed` = 1, scores and
+    success 0); training goes on. Videos go to `<log_dir>/videos/epoch=XXXX_ep=Y.mp4`.
+
+    Args:
+        env: name of the env in `affordflow.registry.ENVS` (e.g. "pusht").
+        env_kwargs: constructor options of that env (e.g. {"obs_type": "image"}).
+        every_n_epochs: run after every this many training epochs.
+        n_episodes: episodes per evaluation, on seeds `seed, seed + 1, ...`.
+        n_envs: sub-envs stepped side by side (one policy batch).
+        seed: seed of the first test episode (train data never uses these).
+        max_episode_steps: env steps before an episode is cut off.
+        n_videos: how many of the first episodes to record.
+        video_fps: frame rate of the saved videos.
+        run_at_fit_end: also evaluate when training ends, unless the last epoch
+            was just evaluated.
+    """
+
+    def __init__(
+        self,
+        env: str,
+        env_kwargs: dict[str, Any] | None = None,
+        every_n_epochs: int = 50,
+        n_episodes: int = 50,
+        n_envs: int = 1,
+        seed: int = 100000,
+        max_episode_steps: int = 300,
+        n_videos: int = 2,
+        video_fps: int = 10,
+        run_at_fit_end: bool = True,
+    ):
+        super().__init__()
+        if every_n_epochs < 1:
+            raise ValueError(f"every_n_epochs must be >= 1, got {every_n_epochs}")
+        if n_episodes < 1 or n_envs < 1 or max_episode_steps < 1:
+            raise ValueError(
+                "n_episodes, n_envs and max_episode_steps must be >= 1, got "
+                f"{n_episodes}, {n_envs}, {max_episode_steps}"
+            )
+        if n_videos < 0 or video_fps < 1:
+            raise ValueError(f"n_videos must be >= 0 and video_fps >= 1, got {n_videos}, {video_fps}")
+        ENVS.get(env)  # a misspelled env name fails at config time, not after the first epochs
+        self.env = env
+        self.env_kwargs = dict(env_kwargs or {})
+        self.every_n_epochs = every_n_epochs
+        self.n_episodes = n_episodes
+        self.n_envs = n_envs
+        self.seed = seed
+        self.max_episode_steps = max_episode_steps
+        self.n_videos = n_videos
+        self.video_fps = video_fps
+        self.run_at_fit_end = run_at_fit_end
+        self.video_dir: Path | None = None
+        self._last_evaluated_step = -1
+        self.last_metrics: dict[str, float] = {}
+
+    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        # trainer.log_dir broadcasts across ranks, so it must be read here, on every rank.
+        self.video_dir = Path(trainer.log_dir or trainer.default_root_dir) / "videos"
+
+    def _should_run(self, trainer: pl.Trainer) -> bool:
+        return trainer.is_global_zero and not trainer.sanity_checking and not trainer.fast_dev_run
+
+    def on_train_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if (trainer.current_epoch + 1) % self.every_n_epochs != 0 or not self._should_run(trainer):
+            return
+        metrics = self.run_rollouts(trainer, pl_module, epoch=trainer.current_epoch)
+        # Through pl_module.log, so that the values reach every logger and callback_metrics.
+        pl_module.log_dict(metrics, on_step=False, on_epoch=True, rank_zero_only=True)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if not self.run_at_fit_end or self._last_evaluated_step == trainer.global_step or not self._should_run(trainer):
+            return
+        # The epoch counter has already moved past the last (possibly partial) epoch.
+        metrics = self.run_rollouts(trainer, pl_module, epoch=max(trainer.current_epoch - 1, 0))
+        # self.log is not allowed here; the loggers are still open.
+        for logger in trainer.loggers:
+            logger.log_metrics(metrics, step=trainer.global_step)
+            logger.save()
+
+    def run_rollouts(self, trainer: pl.Trainer, pl_module: pl.LightningModule, epoch: int) -> dict[str, float]:
+        """Evaluate now; returns the metrics (prefixed `rollout/`) and writes/logs the videos.
+
+        `epoch` labels the printout and the video files.
+        """
+        self._last_evaluated_step = trainer.global_step
+        modes = {module: module.training for module in pl_module.modules()}
+        start = time.perf_counter()
+        pl_module.eval()
+        try:
+            with torch.no_grad():
+                result = evaluate_policy(
+                    pl_module,
+                    self.env,
+                    self.env_kwargs,
+                    n_episodes=self.n_episodes,
+                    seed=self.seed,
+                    n_envs=self.n_envs,
+                    max_episode_steps=self.max_episode_steps,
+                    n_videos=self.n_videos,
+                )
+        except Exception:
+            traceback.print_exc()
+            print(f"rollout epoch {epoch}: {self.env} CRASHED (traceback above); logged as a failed rollout")
+            metrics = {"mean_max_score": 0.0, "mean_final_score": 0.0, "success_rate": 0.0, "n_episodes": 0.0}
+            self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()} | {METRIC_PREFIX + "crashed": 1.0}
+            return dict(self.last_metrics)
+        finally:
+            for module, training in modes.items():
+                module.training = training  # each module's own flag (frozen parts may stay in eval)
+
+        metrics = {key: float(result[key]) for key in ("mean_max_score", "mean_final_score", "success_rate", "n_episodes")}
+        metrics["crashed"] = 0.0
+        self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()}
+        try:
+            paths = self._save_videos(trainer, epoch, result["videos"])
+        except Exception:  # a missing codec must not stop training; the metrics are still good
+            traceback.print_exc()
+            print(f"rollout epoch {epoch}: could not write the rollout videos (traceback above)")
+            paths = []
+        print(
+            f"rollout epoch {epoch}: {self.env} mean max score {metrics['mean_max_score']:.3f}, "
+            f"final {metrics['mean_final_score']:.3f}, success {metrics['success_rate']:.2f} "
+            f"({self.n_episodes} episodes, {time.perf_counter() - start:.1f} s)"
+            + (f"; videos in {paths[0].parent}" if paths else "")
+        )
+        return dict(self.last_metrics)
+
+    def _save_videos(self, trainer: pl.Trainer, epoch: int, videos: list[list[np.ndarray]]) -> list[Path]:
+        video_dir = self.video_dir or Path(trainer.default_root_dir) / "videos"
+        paths = [
+            write_mp4(video_dir / f"epoch={epoch:04d}_ep={index}.mp4", frames, fps=self.video_fps)
+            for index, frames in enumerate(videos)
+        ]
+        for logger in trainer.loggers:
+            if isinstance(logger, WandbLogger) and paths:
+                logger.log_video(
+                    METRIC_PREFIX + "video",
+                    [str(path) for path in paths],
+                    step=trainer.global_step,
+                    caption=[f"epoch {epoch}, episode {i} (seed {self.seed + i})" for i in range(len(paths))],
+                    format=["mp4"] * len(paths),
+                )
+        return paths
