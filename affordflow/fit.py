@@ -11,6 +11,7 @@ same folder (offline when no wandb account is configured; `wandb sync` uploads l
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 from pathlib import Path
@@ -50,6 +51,19 @@ class AffordflowCLI(LightningCLI):
         parser.add_lightning_class_args(RichProgressBar, "progress_bar")
         parser.add_lightning_class_args(LearningRateMonitor, "lr_monitor")
         parser.set_defaults({"lr_monitor.logging_interval": "step"})
+
+
+    def before_instantiate_classes(self) -> None:
+        # plug-in names and options are checked here, so a typo gives the registry's
+        # message instead of jsonargparse's nested union error
+        model = self.config.get("model")
+        class_path = model.get("class_path") if model is not None else None
+        if class_path:
+            module, _, name = class_path.rpartition(".")
+            model_class = getattr(importlib.import_module(module), name, None)
+            check = getattr(model_class, "check_config", None)
+            if check is not None:
+                check(dict(model.get("init_args") or {}))
 
 
 def build_cli(args: list[str] | None = None) -> AffordflowCLI:

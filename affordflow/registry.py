@@ -50,30 +50,37 @@ class Registry:
         self._import_members()
         return sorted(self._classes)
 
-    def build(self, name: str, kwargs: dict[str, Any] | None = None, **extra: Any) -> Any:
-        """Instantiate `name` with config `kwargs` (+ `extra` filled in by code).
-
-        A misspelled or unknown keyword is reported with the accepted ones instead of a
-        bare TypeError from deep inside the constructor.
-        """
+    def check_options(self, name: str, kwargs: dict[str, Any] | None, filled: Iterable[str] = ()) -> type:
+        """The class for `name`, after checking that config `kwargs` are options it accepts
+        and do not set the `filled` arguments that code provides."""
         cls = self.get(name)
         kwargs = dict(kwargs or {})
+        filled = set(filled)
         params = inspect.signature(cls.__init__).parameters
         takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-        accepted = [p for p in params if p not in ("self",) and params[p].kind is not inspect.Parameter.VAR_KEYWORD]
+        accepted = [p for p in params if p != "self" and params[p].kind is not inspect.Parameter.VAR_KEYWORD]
         unknown = sorted(k for k in kwargs if k not in params)
         if unknown and not takes_any:
             raise TypeError(
                 f"{self.kind} {name!r} got unknown option(s) {unknown}; "
-                f"accepted options are: {', '.join(a for a in accepted if a not in extra)}"
+                f"accepted options are: {', '.join(a for a in accepted if a not in filled)}"
             )
-        clash = sorted(set(kwargs) & set(extra))
+        clash = sorted(set(kwargs) & filled)
         if clash:
             raise TypeError(
                 f"{self.kind} {name!r}: option(s) {clash} are set by affordflow from the data; "
                 "remove them from the config"
             )
-        return cls(**kwargs, **extra)
+        return cls
+
+    def build(self, name: str, kwargs: dict[str, Any] | None = None, **filled: Any) -> Any:
+        """Instantiate `name` with config `kwargs` (+ `filled` arguments given by code).
+
+        A misspelled or unknown keyword is reported with the accepted ones instead of a
+        bare TypeError from deep inside the constructor.
+        """
+        cls = self.check_options(name, kwargs, filled)
+        return cls(**dict(kwargs or {}), **filled)
 
 
 # Each family lists the modules that register into it; `get` imports them on first use.

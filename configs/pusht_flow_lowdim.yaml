@@ -30,5 +30,8 @@ trainer:
   max_epochs: 3000
   check_val_every_n_epoch: 50
   gradient_clip_val: 1.0
+  callbacks:
+    - class_path: affordflow.callbacks.rollout.RolloutCallback
+      init_args: {env: pusht, env_kwargs: {obs_type: keypoint}, every_n_epochs: 50, n_episodes: 50, n_envs: 10, max_episode_steps: 300, n_videos: 2}
 checkpoint:
   every_n_epochs: 50

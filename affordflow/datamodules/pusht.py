@@ -61,7 +61,7 @@ def load_pusht_zarr(path: str | Path, obs_type: str, max_episodes: int | None = 
             images = root["data/img"]
             # stored as float 0-255; keep uint8 in memory (4x smaller), read chunk by chunk
             arrays["image"] = np.concatenate(
-                [np.asarray(images[i : i + 2048]).clip(0, 255).astype(np.uint8) for i in range(0, n, 2048)]
+                [np.asarray(images[i : min(i + 2048, n)]).clip(0, 255).astype(np.uint8) for i in range(0, n, 2048)]
             )
     except (KeyError, ValueError, OSError) as error:
         raise ValueError(

@@ -58,6 +58,7 @@ class Policy(L.LightningModule):
     ):
         super().__init__()
         self.save_hyperparameters()
+        self.check_config(dict(self.hparams))
         if n_obs_steps < 1 or horizon < 1 or n_action_steps < 1:
             raise ValueError("n_obs_steps, horizon and n_action_steps must all be >= 1")
         if n_obs_steps - 1 + n_action_steps > horizon:
@@ -80,6 +81,17 @@ class Policy(L.LightningModule):
         self.model = nn.ModuleDict({"obs_encoder": encoder, "network": net})
         self.sampler = SAMPLERS.build(sampler, sampler_kwargs)
         self.ema = EMA(self.model, power=ema_power, max_decay=ema_max_decay) if use_ema else None
+
+    @staticmethod
+    def check_config(init_args: dict[str, Any]) -> None:
+        """Fail on unknown plug-in names or options before anything is built (fit.py calls this)."""
+        families = [
+            (OBS_ENCODERS, "obs_encoder", "lowdim", ("shapes", "n_obs_steps")),
+            (NETWORKS, "network", "unet1d", ("input_dim", "global_cond_dim", "horizon")),
+            (SAMPLERS, "sampler", "flow", ()),
+        ]
+        for registry, key, default, filled in families:
+            registry.check_options(init_args.get(key) or default, init_args.get(f"{key}_kwargs"), filled)
 
     # ------------------------------------------------------------------ data
     def setup(self, stage: str) -> None:

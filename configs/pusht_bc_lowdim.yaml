@@ -1,0 +1,36 @@
+# Transformer behaviour cloning on Push-T keypoints: one deterministic chunk prediction
+# (MSE), the paper's regression baseline.
+seed_everything: 42
+model:
+  class_path: affordflow.policies.Policy
+  init_args:
+    shapes: {keypoint: [18], agent_pos: [2]}
+    action_dim: 2
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    obs_encoder: lowdim
+    network: transformer
+    network_kwargs: {n_layer: 8, n_head: 4, n_emb: 256, p_drop: 0.1}
+    sampler: regression
+    lr: 1.0e-4
+    weight_decay: 1.0e-6
+    warmup_steps: 500
+data:
+  class_path: affordflow.datamodules.pusht.PushTDataModule
+  init_args:
+    obs_type: keypoint
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    batch_size: 256
+    num_workers: 2
+trainer:
+  max_epochs: 3000
+  check_val_every_n_epoch: 50
+  gradient_clip_val: 1.0
+  callbacks:
+    - class_path: affordflow.callbacks.rollout.RolloutCallback
+      init_args: {env: pusht, env_kwargs: {obs_type: keypoint}, every_n_epochs: 50, n_episodes: 50, n_envs: 10, max_episode_steps: 300, n_videos: 2}
+checkpoint:
+  every_n_epochs: 50

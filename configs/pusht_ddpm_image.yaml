@@ -1,0 +1,39 @@
+# DDPM policy (Diffusion Policy) on Push-T images (96x96 RGB + agent position): ResNet-18 with
+# GroupNorm and spatial-softmax pooling, random 84x84 crops in training, centre crop in
+# evaluation; ConditionalUnet1D; the paper's To=2, Tp=16, Ta=8, lr 1e-4, wd 1e-6.
+seed_everything: 42
+model:
+  class_path: affordflow.policies.Policy
+  init_args:
+    shapes: {image: [3, 96, 96], agent_pos: [2]}
+    action_dim: 2
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    obs_encoder: image
+    obs_encoder_kwargs: {crop_shape: [84, 84], feature_dim: 64, num_keypoints: 32}
+    network: unet1d
+    network_kwargs: {down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8}
+    sampler: ddpm
+    sampler_kwargs: {num_train_timesteps: 100, num_inference_steps: 100}
+    lr: 1.0e-4
+    weight_decay: 1.0e-6
+    warmup_steps: 500
+data:
+  class_path: affordflow.datamodules.pusht.PushTDataModule
+  init_args:
+    obs_type: image
+    n_obs_steps: 2
+    horizon: 16
+    n_action_steps: 8
+    batch_size: 64
+    num_workers: 4
+trainer:
+  max_epochs: 3000
+  check_val_every_n_epoch: 50
+  gradient_clip_val: 1.0
+  callbacks:
+    - class_path: affordflow.callbacks.rollout.RolloutCallback
+      init_args: {env: pusht, env_kwargs: {obs_type: image}, every_n_epochs: 50, n_episodes: 50, n_envs: 10, max_episode_steps: 300, n_videos: 2}
+checkpoint:
+  every_n_epochs: 50

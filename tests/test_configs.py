@@ -1,0 +1,54 @@
+"""Every YAML in configs/ parses, instantiates and runs a fast_dev_run-sized fit on CPU.
+
+Real-size configs are shrunk with tiny overrides (network widths, batch size, number of
+episodes/scenes); everything else about the config, callbacks included, is used as is.
+"""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from affordflow.fit import main
+
+CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.yaml"))
+
+TINY_NETWORKS = {
+    "unet1d": "{down_dims: [16, 32], time_embed_dim: 16}",
+    "transformer": "{n_layer: 1, n_head: 2, n_emb: 16}",
+}
+
+
+def tiny_overrides(config: dict) -> list[str]:
+    model, data = config.get("model", {}), config.get("data", {})
+    model_args, data_args = model.get("init_args", {}), data.get("init_args", {})
+    out = []
+    if model.get("class_path") == "affordflow.policies.Policy":
+        out.append(f"--model.init_args.network_kwargs={TINY_NETWORKS[model_args.get('network', 'unet1d')]}")
+    if "batch_size" in data_args:
+        out.append("--data.init_args.batch_size=2")
+    if "num_workers" in data_args:
+        out.append("--data.init_args.num_workers=0")
+    if data.get("class_path") == "affordflow.datamodules.pusht.PushTDataModule":
+        out.append("--data.init_args.max_episodes=3")
+    return out
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_config_runs(path, tmp_path, monkeypatch, pusht_zarr):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("AFFORDFLOW_PUSHT_ZARR", str(pusht_zarr))
+    config = yaml.safe_load(path.read_text())
+    cli = main([
+        "--config", str(path), "--trainer.fast_dev_run=1", "--progress_bar.refresh_rate=0",
+        "--trainer.logger=lightning.pytorch.loggers.CSVLogger", "--trainer.logger.save_dir=outputs",
+        *tiny_overrides(config),
+    ])
+    assert cli.trainer.global_step == 1
+    assert cli.model.hparams, "the model must save its hyperparameters so a checkpoint alone rebuilds it"
+
+
+def test_every_config_is_documented():
+    for path in CONFIGS:
+        first = path.read_text().lstrip().splitlines()[0]
+        assert first.startswith("#"), f"{path.name} should open with a comment saying what it trains"
