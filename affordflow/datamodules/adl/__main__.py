@@ -1,0 +1,36 @@
+"""`python -m affordflow.datamodules.adl generate --scenes N --out DIR [--seed S --image-size 224]`"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m affordflow.datamodules.adl", allow_abbrev=False,
+                                     description="ADL benchmark data tools")
+    commands = parser.add_subparsers(dest="command", required=True)
+    gen = commands.add_parser("generate", allow_abbrev=False, help="render a dataset of N scenes into DIR")
+    gen.add_argument("--scenes", type=int, required=True, help="number of scenes (each labels all 10 tasks)")
+    gen.add_argument("--out", required=True, help="output directory (must be empty or absent)")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--image-size", type=int, default=224, help="square image size in pixels")
+    gen.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    args = parser.parse_args(argv)
+
+    from affordflow.datamodules.adl.generate import generate_dataset
+
+    start = time.perf_counter()
+    try:
+        out = generate_dataset(args.out, args.scenes, seed=args.seed, image_size=args.image_size, overwrite=args.overwrite)
+    except (FileExistsError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    seconds = time.perf_counter() - start
+    print(f"wrote {args.scenes} scenes to {out} in {seconds:.1f} s ({args.scenes / seconds:.2f} scenes/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

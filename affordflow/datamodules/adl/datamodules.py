@@ -1,0 +1,379 @@
+"""Lightning datamodules over an ADL dataset directory (see docs/adl.md).
+
+Both split 80/20 BY SCENE (a scene's tasks never straddle train and val), can keep only
+a fraction of the training scenes (dataset-size ablation) and a subset of the tasks, and,
+given no `data_dir`, generate a small embedded dataset once into the cache directory.
+
+Affordance batch: {"image": (B, 3, S, S) [0, 1], "text": list[str], "task_id": (B,) long,
+    "heatmap": (B, S, S), "parts_uv": (B, P, 2) pixels, "n_parts": (B,) long,
+    ["part_heatmaps": (B, P, S, S) with part_heatmaps=True]}   P = MAX_PARTS = 3
+Policy batch: {"obs": {"image": (B, 1, C, S, S) [0, 1], ["task_id": (B, 1) long]},
+    "action": (B, W, 2 pixels | 3 metres), "text": list[str]}
+    C = 3 (rgb) or 4 (rgbd: depth / DEPTH_MAX_M clipped to [0, 1]) + K heatmap channels,
+    K = 0 (heatmaps="none"), 1 ("sum") or P ("parts": one per ordered part, zero-padded).
+"""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+from typing import Literal
+
+import lightning as L
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset
+
+from affordflow.datamodules.adl import storage
+from affordflow.datamodules.adl.generate import default_dataset
+from affordflow.datamodules.adl.heatmap_source import resolve_heatmap_source
+from affordflow.datamodules.adl.labels import part_heatmaps
+from affordflow.datamodules.adl.render import project
+from affordflow.datamodules.adl.tasks import MAX_PARTS, TASKS, check_tasks
+from affordflow.datamodules.adl.trajectories import resample_path
+from affordflow.registry import DATAMODULES
+
+DEFAULT_NUM_SCENES = 200  # embedded default dataset: 2000 (scene, task) samples
+HEATMAP_MODES = ("none", "sum", "parts")
+TRAJECTORY_SPACES = ("2d", "3d")
+MODALITIES = ("rgb", "rgbd")
+# arrays small enough to keep in memory for every scene; images are read per item
+_SMALL_KEYS = ("K", "world_to_camera", "parts_uv", "n_parts", "trajectory")
+
+
+def _choice(name: str, value: str, valid: tuple[str, ...]) -> str:
+    if value not in valid:
+        raise ValueError(f"{name}={value!r} is not valid; choose one of {list(valid)}")
+    return value
+
+
+class ADLScenes:
+    """Reads scenes of one dataset directory at a requested image size.
+
+    Images are decoded once and kept in memory (uint8 RGB, float32 depth: ~0.35 MB a
+    scene at 224 px), because decompressing them per item dominated loading time. Heatmaps
+    are computed per item from the stored part centres with the stored blob width: the
+    same values as the stored maps (tests check this), at any image size, without reading
+    the large per-part arrays. A dataset stored at another size is resized on the fly:
+    images bilinearly, depth by nearest neighbour, pixel coordinates scaled.
+    """
+
+    def __init__(self, root: str | Path, image_size: int, scene_ids: list[int]):
+        self.root = Path(root)
+        self.meta = storage.read_meta(self.root)
+        self.image_size = image_size
+        self.scale = image_size / self.meta["image_size"]
+        self.sigma = self.meta["heatmap_sigma_px"] * self.scale
+        self.small = {i: self._read(i, _SMALL_KEYS) for i in scene_ids}
+        self._images: dict[tuple[int, str], np.ndarray] = {}
+
+    def _read(self, scene: int, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+        path = storage.scene_path(self.root, scene)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                return {k: f[k] for k in keys}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+            raise ValueError(f"ADL scene file {path} is corrupt or unreadable ({err}); regenerate the dataset") from err
+
+    def _image(self, scene: int, key: str) -> np.ndarray:
+        if (scene, key) not in self._images:
+            self._images[scene, key] = self._read(scene, (key,))[key]
+        return self._images[scene, key]
+
+    def K(self, scene: int) -> np.ndarray:
+        return np.diag([self.scale, self.scale, 1.0]) @ self.small[scene]["K"]
+
+    def parts_uv(self, scene: int, task: int) -> np.ndarray:
+        return self.small[scene]["parts_uv"][task].astype(np.float64) * self.scale
+
+    def n_parts(self, scene: int, task: int) -> int:
+        return int(self.small[scene]["n_parts"][task])
+
+    def rgb(self, scene: int) -> torch.Tensor:
+        image = torch.from_numpy(self._image(scene, "rgb")).permute(2, 0, 1).float().div_(255.0)
+        if self.scale != 1:
+            size = (self.image_size, self.image_size)
+            image = F.interpolate(image[None], size=size, mode="bilinear", antialias=True, align_corners=False)[0]
+            image = image.clamp_(0, 1)
+        return image
+
+    def depth(self, scene: int) -> torch.Tensor:
+        depth = torch.from_numpy(self._image(scene, "depth")).float()[None]
+        if self.scale != 1:
+            depth = F.interpolate(depth[None], size=(self.image_size,) * 2, mode="nearest")[0]
+        return depth[0]
+
+    def heatmaps(self, scene: int, task: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(S, S) summed map and (P, S, S) per-part maps of one task."""
+        parts, summed = part_heatmaps(self.parts_uv(scene, task), self.n_parts(scene, task), self.image_size, self.sigma)
+        return torch.from_numpy(summed), torch.from_numpy(parts)
+
+    def trajectory(self, scene: int, task: int, n_waypoints: int, space: str) -> np.ndarray:
+        """(W, 3) metres in the world frame, or (W, 2) pixels at the requested image size."""
+        path = resample_path(self.small[scene]["trajectory"][task].astype(np.float64), n_waypoints)
+        if space == "3d":
+            return path
+        return project(path, self.K(scene), self.small[scene]["world_to_camera"])
+
+
+class _ADLDataModule(L.LightningDataModule):
+    def __init__(
+        self,
+        data_dir: str | None = None,
+        num_scenes: int | None = None,
+        seed: int = 0,
+        image_size: int = 224,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        val_fraction: float = 0.2,
+        train_fraction: float = 1.0,
+        tasks: list[str] | None = None,
+    ):
+        super().__init__()
+        if not 0.0 <= val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+        if not 0.0 < train_fraction <= 1.0:
+            raise ValueError(f"train_fraction must be in (0, 1], got {train_fraction}")
+        if num_scenes is not None and num_scenes < 1:
+            raise ValueError(f"num_scenes must be >= 1 (or None for all), got {num_scenes}")
+        if image_size < 16:
+            raise ValueError(f"image_size must be >= 16 pixels, got {image_size}")
+        self.data_dir = data_dir
+        self.num_scenes = num_scenes
+        self.seed = seed
+        self.image_size = image_size
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.val_fraction = val_fraction
+        self.train_fraction = train_fraction
+        self.tasks = check_tasks(tasks)
+        self.task_ids = [TASKS.index(t) for t in self.tasks]
+        self.train_set: Dataset | None = None
+        self.val_set: Dataset | None = None
+
+    def dataset_root(self) -> Path:
+        """The data directory; the embedded default is generated on first use."""
+        if self.data_dir is not None:
+            return Path(self.data_dir)
+        return default_dataset(self.num_scenes or DEFAULT_NUM_SCENES, self.seed, self.image_size)
+
+    def prepare_data(self) -> None:
+        self.dataset_root()
+
+    def split_scenes(self, available: int) -> tuple[list[int], list[int]]:
+        """(train, val) scene indices: a seeded shuffle split by scene, then train_fraction."""
+        n = self.num_scenes or available
+        if n > available:
+            raise ValueError(f"num_scenes={n} but {self.data_dir} holds only {available} scenes")
+        order = np.random.default_rng(self.seed).permutation(n)
+        n_val = round(self.val_fraction * n)
+        if self.val_fraction > 0 and n >= 2:
+            n_val = max(1, n_val)
+        if n_val >= n:
+            raise ValueError(f"val_fraction={self.val_fraction} leaves no training scene out of {n}")
+        rest = order[n_val:]
+        n_train = max(1, math.ceil(self.train_fraction * len(rest)))
+        return sorted(int(i) for i in rest[:n_train]), sorted(int(i) for i in order[:n_val])
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_set is not None:
+            return
+        root = self.dataset_root()
+        available = storage.read_meta(root)["num_scenes"]
+        train, val = self.split_scenes(available)
+        scenes = ADLScenes(root, self.image_size, train + val)
+        self.scenes = scenes
+        self.train_set = self.make_dataset(scenes, [(s, t) for s in train for t in self.task_ids])
+        self.val_set = self.make_dataset(scenes, [(s, t) for s in val for t in self.task_ids])
+
+    def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
+        raise NotImplementedError
+
+    def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup("fit")
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self.setup("validate")
+        return self._loader(self.val_set, shuffle=False)
+
+
+class ADLAffordanceDataset(Dataset):
+    def __init__(self, scenes: ADLScenes, items: list[tuple[int, int]], part_heatmaps: bool):
+        self.scenes, self.items, self.part_heatmaps = scenes, items, part_heatmaps
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict:
+        scene, task = self.items[index]
+        summed, parts = self.scenes.heatmaps(scene, task)
+        item = {
+            "image": self.scenes.rgb(scene),
+            "text": TASKS[task],
+            "task_id": torch.tensor(task, dtype=torch.long),
+            "heatmap": summed,
+            "parts_uv": torch.from_numpy(self.scenes.parts_uv(scene, task)).float(),
+            "n_parts": torch.tensor(self.scenes.n_parts(scene, task), dtype=torch.long),
+        }
+        if self.part_heatmaps:
+            item["part_heatmaps"] = parts
+        return item
+
+
+@DATAMODULES.register("adl_affordance")
+class ADLAffordanceDataModule(_ADLDataModule):
+    """(RGB image, task prompt) -> affordance heatmap, for the prompt-tuning models.
+
+    `data_dir=None` uses the embedded default (generated once into the cache directory;
+    `num_scenes` scenes, default 200). `part_heatmaps=True` adds the ordered per-part maps.
+    """
+
+    def __init__(
+        self,
+        data_dir: str | None = None,
+        num_scenes: int | None = None,
+        seed: int = 0,
+        image_size: int = 224,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        val_fraction: float = 0.2,
+        train_fraction: float = 1.0,
+        tasks: list[str] | None = None,
+        part_heatmaps: bool = False,
+    ):
+        super().__init__(data_dir, num_scenes, seed, image_size, batch_size, num_workers, val_fraction, train_fraction, tasks)
+        self.part_heatmaps = part_heatmaps
+
+    def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
+        return ADLAffordanceDataset(scenes, items, self.part_heatmaps)
+
+
+class ADLPolicyDataset(Dataset):
+    def __init__(self, module: "ADLPolicyDataModule", scenes: ADLScenes, items: list[tuple[int, int]]):
+        self.m, self.scenes, self.items = module, scenes, items
+        space, w = module.trajectory_space, module.n_waypoints
+        self.actions = torch.from_numpy(
+            np.stack([scenes.trajectory(s, t, w, space) for s, t in items]).astype(np.float32)
+        ).reshape(len(items), w, module.action_dim)
+        self.predicted: torch.Tensor | None = None  # (N, S, S) from a heatmap predictor
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def predict_heatmaps(self, predictor, batch_size: int) -> None:
+        """Run `predictor` once over every item; its maps replace the ground truth."""
+        from rich.progress import track
+
+        maps = []
+        starts = range(0, len(self.items), batch_size)
+        for start in track(starts, description="predicting ADL heatmaps", total=len(starts)):
+            chunk = self.items[start : start + batch_size]
+            images = torch.stack([self.scenes.rgb(s) for s, _ in chunk])
+            out = predictor(images, [TASKS[t] for _, t in chunk])
+            if out.shape != (len(chunk), self.scenes.image_size, self.scenes.image_size):
+                raise ValueError(
+                    f"heatmap predictor returned shape {tuple(out.shape)}; expected "
+                    f"({len(chunk)}, {self.scenes.image_size}, {self.scenes.image_size})"
+                )
+            maps.append(out.detach().float().clamp(0, 1).cpu().to(torch.float16))
+        self.predicted = torch.cat(maps) if maps else torch.zeros(0)
+
+    def __getitem__(self, index: int) -> dict:
+        scene, task = self.items[index]
+        channels = [self.scenes.rgb(scene)]
+        if self.m.modality == "rgbd":
+            channels.append((self.scenes.depth(scene) / storage.DEPTH_MAX_M).clamp(0, 1)[None])
+        if self.m.heatmaps != "none":
+            if self.predicted is not None:
+                channels.append(self.predicted[index].float()[None])
+            else:
+                summed, parts = self.scenes.heatmaps(scene, task)
+                channels.append(summed[None] if self.m.heatmaps == "sum" else parts)
+        obs = {"image": torch.cat(channels)[None]}  # a time axis of one frame (To = 1)
+        if self.m.include_task_id:
+            obs["task_id"] = torch.tensor([task], dtype=torch.long)
+        return {"obs": obs, "action": self.actions[index], "text": TASKS[task]}
+
+
+@DATAMODULES.register("adl_policy")
+class ADLPolicyDataModule(_ADLDataModule):
+    """Image (+ depth) (+ affordance heatmaps) -> a trajectory of `n_waypoints` waypoints.
+
+    modality: "rgb" | "rgbd" (depth channel = metres / DEPTH_MAX_M, clipped to [0, 1]).
+    heatmaps: "none" | "sum" (1 channel) | "parts" (MAX_PARTS channels, ordered, zero-padded).
+    heatmap_source: "gt" or a predictor spec (see heatmap_source.py); predicted maps are
+        computed once in setup and are one summed map (use heatmaps="sum").
+    trajectory_space: "2d" (pixels at image_size) | "3d" (metres, world/robot frame).
+    include_task_id: add obs["task_id"] (B, 1) long, for the end-to-end variant that gets
+        the task from the instruction rather than from heatmaps (use heatmaps="none").
+    """
+
+    def __init__(
+        self,
+        data_dir: str | None = None,
+        num_scenes: int | None = None,
+        seed: int = 0,
+        image_size: int = 224,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        val_fraction: float = 0.2,
+        train_fraction: float = 1.0,
+        tasks: list[str] | None = None,
+        modality: Literal["rgb", "rgbd"] = "rgb",
+        heatmaps: Literal["none", "sum", "parts"] = "sum",
+        heatmap_source: str = "gt",
+        trajectory_space: Literal["2d", "3d"] = "2d",
+        n_waypoints: int = 32,
+        include_task_id: bool = False,
+    ):
+        super().__init__(data_dir, num_scenes, seed, image_size, batch_size, num_workers, val_fraction, train_fraction, tasks)
+        self.modality = _choice("modality", modality, MODALITIES)
+        self.heatmaps = _choice("heatmaps", heatmaps, HEATMAP_MODES)
+        self.trajectory_space = _choice("trajectory_space", trajectory_space, TRAJECTORY_SPACES)
+        if n_waypoints < 2:
+            raise ValueError(f"n_waypoints must be >= 2 (the paper uses 8, 16, 32 or 64), got {n_waypoints}")
+        if heatmap_source != "gt" and heatmaps != "sum":
+            raise ValueError(
+                f"heatmap_source={heatmap_source!r} predicts one summed map per task; set heatmaps='sum' "
+                f"(got heatmaps={heatmaps!r})"
+            )
+        self.heatmap_source = heatmap_source
+        self.n_waypoints = n_waypoints
+        self.include_task_id = include_task_id
+        self.action_dim = 2 if trajectory_space == "2d" else 3
+        channels = 3 + (modality == "rgbd") + {"none": 0, "sum": 1, "parts": MAX_PARTS}[heatmaps]
+        self.shapes: dict[str, tuple[int, ...]] = {"image": (channels, image_size, image_size)}
+        if include_task_id:
+            self.shapes["task_id"] = (1,)
+
+    def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
+        return ADLPolicyDataset(self, scenes, items)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_set is not None:
+            return
+        super().setup(stage)
+        predictor = resolve_heatmap_source(self.heatmap_source)
+        if predictor is not None:
+            for dataset in (self.train_set, self.val_set):
+                dataset.predict_heatmaps(predictor, self.batch_size)
+
+    def get_normalizer_data(self) -> dict[str, torch.Tensor]:
+        """{"action": (N, W, D)}: every training trajectory, raw units (pixels or metres).
+
+        obs["task_id"] is categorical and is not normalized, so it is not listed.
+        """
+        self.setup("fit")
+        return {"action": self.train_set.actions}
