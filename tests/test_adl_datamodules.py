@@ -96,7 +96,7 @@ def test_end_to_end_variant_has_task_ids(data_dir):
     batch = first_batch(dm)
     assert batch["obs"]["image"].shape == (4, 1, 3, SIZE, SIZE)
     assert batch["obs"]["task_id"].shape == (4, 1) and batch["obs"]["task_id"].dtype == torch.long
-    assert dm.shapes == {"image": (3, SIZE, SIZE), "task_id": (1,)}
+    assert dm.shapes == {"image": (3, SIZE, SIZE), "task_id": ()}
 
 
 def test_other_image_size_resizes_and_rescales_pixels(data_dir):

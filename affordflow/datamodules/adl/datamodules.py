@@ -356,7 +356,7 @@ class ADLPolicyDataModule(_ADLDataModule):
         channels = 3 + (modality == "rgbd") + {"none": 0, "sum": 1, "parts": MAX_PARTS}[heatmaps]
         self.shapes: dict[str, tuple[int, ...]] = {"image": (channels, image_size, image_size)}
         if include_task_id:
-            self.shapes["task_id"] = (1,)
+            self.shapes["task_id"] = ()  # per step: a scalar class index; obs (B, To=1)
 
     def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
         return ADLPolicyDataset(self, scenes, items)
