@@ -81,3 +81,11 @@ def test_registry_refuses_duplicates_and_names_choices():
     assert registry.names() == ["a"]
     assert set(SAMPLERS.names()) == {"flow", "ddpm", "ddim", "score", "regression"}
     assert {"unet1d", "transformer"} <= set(NETWORKS.names())
+
+
+def test_print_config_shows_the_resolved_config(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        build_cli(["--config", CONFIG, "--model.init_args.lr=0.002", "--print_config"])
+    assert exit_info.value.code in (0, None)
+    out = capsys.readouterr().out
+    assert "class_path: affordflow.policies.Policy" in out and "lr: 0.002" in out
