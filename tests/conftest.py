@@ -21,3 +21,11 @@ def pusht_zarr() -> Path:
     if not PUSHT_ZARR.exists():
         pytest.fail(f"the real Push-T dataset is missing at {PUSHT_ZARR}; set AFFORDFLOW_PUSHT_ZARR")
     return PUSHT_ZARR
+
+
+@pytest.fixture(scope="session")
+def adl_cache(tmp_path_factory) -> Path:
+    """One cache folder for the embedded ADL datasets of this test session."""
+    path = tmp_path_factory.mktemp("affordflow_cache")
+    os.environ["AFFORDFLOW_CACHE"] = str(path)
+    return path

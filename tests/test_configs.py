@@ -11,6 +11,7 @@ import yaml
 
 from affordflow.fit import main
 
+ADL_SIZE, ADL_SCENES = 64, 5
 CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.yaml"))
 
 TINY_NETWORKS = {
@@ -31,11 +32,17 @@ def tiny_overrides(config: dict) -> list[str]:
         out.append("--data.init_args.num_workers=0")
     if data.get("class_path") == "affordflow.datamodules.pusht.PushTDataModule":
         out.append("--data.init_args.max_episodes=3")
+    if data.get("class_path") == "affordflow.datamodules.adl.ADLPolicyDataModule":
+        # a few small scenes, generated once per session into the test cache
+        shapes = dict(model_args["shapes"])
+        shapes["image"] = [shapes["image"][0], ADL_SIZE, ADL_SIZE]
+        out += [f"--data.init_args.image_size={ADL_SIZE}", f"--data.init_args.num_scenes={ADL_SCENES}",
+                f"--model.init_args.shapes={shapes}"]
     return out
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
-def test_config_runs(path, tmp_path, monkeypatch, pusht_zarr):
+def test_config_runs(path, tmp_path, monkeypatch, pusht_zarr, adl_cache):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("AFFORDFLOW_PUSHT_ZARR", str(pusht_zarr))
     config = yaml.safe_load(path.read_text())

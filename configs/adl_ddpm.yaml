@@ -1,0 +1,39 @@
+# ADL benchmark, DDPM baseline: the same observation, network and data as adl_flow.yaml,
+# with Diffusion Policy's DDPM sampler (100 training timesteps, 100 sampling steps).
+seed_everything: 0
+model:
+  class_path: affordflow.policies.Policy
+  init_args:
+    shapes: {image: [4, 96, 96]}
+    action_dim: 2
+    n_obs_steps: 1
+    horizon: 32
+    n_action_steps: 32
+    obs_encoder: image
+    obs_encoder_kwargs: {crop_shape: null, feature_dim: 64, num_keypoints: 32}
+    network: unet1d
+    network_kwargs: {down_dims: [64, 128, 256], kernel_size: 5, n_groups: 8}
+    sampler: ddpm
+    sampler_kwargs: {num_train_timesteps: 100, num_inference_steps: 100}
+    lr: 3.0e-4
+    weight_decay: 1.0e-6
+    warmup_steps: 100
+    ema_max_decay: 0.999
+data:
+  class_path: affordflow.datamodules.adl.ADLPolicyDataModule
+  init_args:
+    data_dir: null
+    image_size: 96
+    batch_size: 32
+    modality: rgb
+    heatmaps: sum
+    trajectory_space: 2d
+    n_waypoints: 32
+trainer:
+  max_epochs: 20
+  check_val_every_n_epoch: 5
+  gradient_clip_val: 1.0
+  log_every_n_steps: 10
+  callbacks:
+    - class_path: affordflow.callbacks.trajectory.TrajectoryEvalCallback
+      init_args: {n_images: 8}
