@@ -32,6 +32,11 @@ def tiny_overrides(config: dict) -> list[str]:
         out.append("--data.init_args.num_workers=0")
     if data.get("class_path") == "affordflow.datamodules.pusht.PushTDataModule":
         out.append("--data.init_args.max_episodes=3")
+    if model.get("class_path") == "affordflow.peft.AffordanceModule":
+        # tiny ViT/text/decoder widths, no weight download
+        out += ["--model.init_args.model_size=tiny", "--model.init_args.pretrained=false",
+                f"--model.init_args.image_size={ADL_SIZE}", f"--data.init_args.image_size={ADL_SIZE}",
+                f"--data.init_args.num_scenes={ADL_SCENES}"]
     if data.get("class_path") == "affordflow.datamodules.adl.ADLPolicyDataModule":
         # a few small scenes, generated once per session into the test cache
         shapes = dict(model_args["shapes"])

@@ -1,0 +1,190 @@
+"""The affordance LightningModule: (image, instruction) -> heatmap, trained with MSE.
+
+Backbones (timm ViT + CLIP text layers) are built here from plain config values; the
+method (registry `AFFORDANCE_METHODS`, e.g. "pt_deep") decides what is frozen and how text
+enters the ViT; one decoder layer makes the heatmap. `model_size: tiny` shrinks every
+width/depth at once (for tests and CPU smoke runs); any explicit width still wins.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from lightning.pytorch.utilities import rank_zero_info
+
+from affordflow.peft.backbones import create_vit
+from affordflow.peft.base import AffordanceFeatures
+from affordflow.peft.decoder import HeatmapDecoder
+from affordflow.peft.text import create_text_tower
+from affordflow.metrics.heatmap import heatmap_metrics, heatmap_mse
+from affordflow.registry import AFFORDANCE_METHODS
+
+# None = keep the named models' own sizes (ViT-B/16 768x12, CLIP text 512x12)
+MODEL_SIZES: dict[str, dict[str, int | None]] = {
+    "base": dict(vit_width=None, vit_depth=None, vit_heads=None, text_width=None, text_layers=None,
+                 text_heads=None, decoder_width=512, decoder_heads=8, decoder_ffn=2048),
+    "tiny": dict(vit_width=64, vit_depth=2, vit_heads=2, text_width=64, text_layers=2,
+                 text_heads=2, decoder_width=64, decoder_heads=2, decoder_ffn=128),
+}
+
+
+def count_parameters(module: torch.nn.Module) -> tuple[int, int]:
+    """(trainable, total) parameter counts."""
+    total = sum(p.numel() for p in module.parameters())
+    trainable = sum(p.numel() for p in module.parameters() if p.requires_grad)
+    return trainable, total
+
+
+class AffordanceModule(L.LightningModule):
+    def __init__(
+        self,
+        method: str = "pt_deep",
+        method_kwargs: dict | None = None,
+        model_size: str = "base",
+        pretrained: bool = True,
+        vit_name: str = "vit_base_patch16_224.mae",
+        vit_checkpoint: str | None = None,
+        text_name: str = "ViT-B-16",
+        text_pretrained_tag: str | None = "openai",
+        text_checkpoint: str | None = None,
+        image_size: int = 224,
+        patch_size: int | None = None,
+        vit_width: int | None = None,
+        vit_depth: int | None = None,
+        vit_heads: int | None = None,
+        text_width: int | None = None,
+        text_layers: int | None = None,
+        text_heads: int | None = None,
+        decoder_width: int | None = None,
+        decoder_heads: int | None = None,
+        decoder_ffn: int | None = None,
+        decoder_memory: str = "all",
+        lr: float = 1.5e-4,
+        weight_decay: float = 0.05,
+        warmup_steps: int = 500,
+        lr_decay_steps: int = 10000,
+        lr_decay_gamma: float = 0.1,
+        centre_error_per_batch: int = 32,
+    ):
+        """
+        Args:
+            method: registry name (pt_deep, pt_shallow, full, decoder_only, adapter, lora, side, xattn, mam).
+            method_kwargs: the method's own options, e.g. {depth: 6, location: top} for pt_deep.
+            model_size: 'base' (ViT-B/16 + CLIP ViT-B-16 text) or 'tiny' (test widths).
+            pretrained: download weights by name (vit_name, text_pretrained_tag) unless a local
+                checkpoint file is given; false = random init (tests).
+            vit_checkpoint / text_checkpoint: local .pth/.safetensors files (always loaded when set).
+            decoder_memory: 'all' (prompt/text + image tokens) or 'image' (image tokens only).
+            warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
+                multiplied by gamma every lr_decay_steps optimizer steps.
+            centre_error_per_batch: the GMM centre error (a mixture fit per map) is computed on
+                the first this-many maps of each validation batch; 0 turns it off.
+        """
+        super().__init__()
+        if model_size not in MODEL_SIZES:
+            raise ValueError(f"model_size must be one of {sorted(MODEL_SIZES)}; got {model_size!r}")
+        self.save_hyperparameters()
+        explicit = dict(vit_width=vit_width, vit_depth=vit_depth, vit_heads=vit_heads, text_width=text_width,
+                        text_layers=text_layers, text_heads=text_heads, decoder_width=decoder_width,
+                        decoder_heads=decoder_heads, decoder_ffn=decoder_ffn)
+        sizes = {k: (v if v is not None else MODEL_SIZES[model_size][k]) for k, v in explicit.items()}
+
+        vit = create_vit(vit_name, pretrained=pretrained, checkpoint=vit_checkpoint, image_size=image_size,
+                         width=sizes["vit_width"], depth=sizes["vit_depth"], heads=sizes["vit_heads"],
+                         patch_size=patch_size)
+        text = create_text_tower(text_name, pretrained_tag=text_pretrained_tag if pretrained else None,
+                                 checkpoint=text_checkpoint, width=sizes["text_width"],
+                                 layers=sizes["text_layers"], heads=sizes["text_heads"])
+        self.method = AFFORDANCE_METHODS.build(method, method_kwargs, vit=vit, text=text)
+        grid = vit.patch_embed.grid_size
+        if grid[0] != grid[1]:
+            raise ValueError(f"square images are expected; the ViT patch grid is {grid}")
+        self.image_size = image_size
+        # the ViT's weights expect its own input normalisation (ImageNet mean/std for MAE, 0.5 for augreg)
+        pixel_cfg = getattr(vit, "pretrained_cfg", None) or {}
+        mean, std = pixel_cfg.get("mean", (0.485, 0.456, 0.406)), pixel_cfg.get("std", (0.229, 0.224, 0.225))
+        self.register_buffer("pixel_mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
+        self.decoder = HeatmapDecoder(
+            vision_width=vit.embed_dim, grid_size=grid[0], patch_size=vit.patch_embed.patch_size[0],
+            width=sizes["decoder_width"], heads=sizes["decoder_heads"], ffn_width=sizes["decoder_ffn"],
+            memory=decoder_memory,
+        )
+
+    # ---- model ---------------------------------------------------------------------------
+    def features(self, images: torch.Tensor, texts: list[str]) -> AffordanceFeatures:
+        if images.shape[-1] != self.image_size or images.shape[-2] != self.image_size:
+            raise ValueError(
+                f"the model was built for {self.image_size}x{self.image_size} images, got "
+                f"{tuple(images.shape[-2:])}; set model image_size and data image_size to the same value"
+            )
+        images = (images - self.pixel_mean) / self.pixel_std
+        return self.method(images, self.method.text.tokenize(texts))
+
+    def forward(self, images: torch.Tensor, texts: list[str]) -> torch.Tensor:
+        """(B, 3, S, S) images in [0, 1] + B instructions -> (B, S, S) heatmaps."""
+        return self.decoder(self.features(images, texts))
+
+    @torch.no_grad()
+    def predict_heatmap(self, images: torch.Tensor, texts: list[str]) -> torch.Tensor:
+        """Eval-mode prediction without gradients (used for heatmap observation channels)."""
+        was_training = self.training
+        self.eval()
+        try:
+            return self(images.to(self.device, torch.float32), list(texts))
+        finally:
+            self.train(was_training)
+
+    @staticmethod
+    def pooled_embedding(features: AffordanceFeatures) -> torch.Tensor:
+        """Mean of the pre-decoder sequence: what the t-SNE callback plots."""
+        return features.tokens.float().mean(dim=1)
+
+    # ---- training --------------------------------------------------------------------------
+    def on_fit_start(self) -> None:
+        trainable, total = count_parameters(self)
+        rank_zero_info(f"affordance model {self.hparams.method}: {trainable:,} trainable of {total:,} parameters")
+        for logger in self.loggers:
+            logger.log_metrics({"model/trainable_params": trainable, "model/total_params": total}, step=0)
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        prediction = self(batch["image"], batch["text"])
+        loss = F.mse_loss(prediction.float(), batch["heatmap"].float())
+        self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["text"]))
+        return loss
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        features = self.features(batch["image"], batch["text"])
+        prediction = self.decoder(features).float()
+        target = batch["heatmap"].float()
+        batch_size = len(batch["text"])
+        self.log("val/heatmap_mse", heatmap_mse(prediction, target), prog_bar=True, batch_size=batch_size)
+        count = min(self.hparams.centre_error_per_batch, batch_size)
+        if count > 0:
+            parts = {k: batch[k][:count] for k in ("parts_uv", "n_parts") if k in batch}
+            centre = heatmap_metrics(prediction[:count], target[:count], **parts).get("centre_error_px")
+            if centre is not None:
+                self.log("val/centre_error_px", centre, batch_size=count)
+        return {"prediction": prediction, "embedding": self.pooled_embedding(features)}
+
+    def configure_optimizers(self):
+        parameters = [p for p in self.parameters() if p.requires_grad]
+        optimizer = torch.optim.AdamW(parameters, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        warmup, decay_steps, gamma = self.hparams.warmup_steps, self.hparams.lr_decay_steps, self.hparams.lr_decay_gamma
+
+        def lr_factor(step: int) -> float:
+            warm = min(1.0, (step + 1) / warmup) if warmup > 0 else 1.0
+            return warm * gamma ** math.floor(step / decay_steps)
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # the state dict holds every weight: reloading must not download or need the original files
+        hparams = checkpoint.get("hyper_parameters")
+        if hparams is not None:
+            hparams.update(pretrained=False, vit_checkpoint=None, text_checkpoint=None)

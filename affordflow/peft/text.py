@@ -1,0 +1,149 @@
+"""Language side: the CLIP text-transformer layers of open_clip's `ViT-B-16`, layer by layer.
+
+Prompt tuning needs the output of every text layer (text layer i feeds vision layer i),
+so we keep the token/position embeddings and the residual blocks and run them ourselves.
+The final LayerNorm and CLIP's text projection are not used.
+
+76 prompt tokens from a 77-token context: CLIP's text mask is causal, so position 0 (the
+start-of-text token) attends only to itself and its output is the same for every
+instruction. We drop it and keep positions 1..76, all of which see the instruction.
+"""
+
+from __future__ import annotations
+
+import os
+
+import open_clip
+import torch
+from open_clip.transformer import QuickGELU, TextTransformer
+from torch import nn
+
+from affordflow.peft.backbones import check_hub_or_fail, load_state_dict_file
+
+
+class CLIPTextLayers(nn.Module):
+    """Token + position embeddings and the residual blocks of a CLIP text tower."""
+
+    def __init__(
+        self,
+        model_name: str = "ViT-B-16",
+        width: int | None = None,
+        layers: int | None = None,
+        heads: int | None = None,
+        quick_gelu: bool = False,
+    ):
+        super().__init__()
+        config = open_clip.get_model_config(model_name)
+        if config is None:
+            raise ValueError(
+                f"unknown open_clip model {model_name!r}; e.g. 'ViT-B-16' (see open_clip.list_models())"
+            )
+        text_cfg = config["text_cfg"]
+        self.model_name = model_name
+        tower = TextTransformer(
+            context_length=text_cfg.get("context_length", 77),
+            vocab_size=text_cfg.get("vocab_size", 49408),
+            width=width or text_cfg["width"],
+            heads=heads or text_cfg["heads"],
+            layers=layers or text_cfg["layers"],
+            output_dim=None,
+            act_layer=QuickGELU if quick_gelu else nn.GELU,
+        )
+        self.width = tower.width
+        self.context_length = tower.context_length
+        self.token_embedding = tower.token_embedding
+        self.positional_embedding = tower.positional_embedding
+        self.blocks = tower.transformer.resblocks
+        self.register_buffer("attn_mask", tower.attn_mask, persistent=False)
+        self._tokenizer = None
+
+    @property
+    def num_prompt_tokens(self) -> int:
+        """Tokens each text layer contributes as prompts: the context minus start-of-text (76)."""
+        return self.context_length - 1
+
+    def tokenize(self, texts: list[str]) -> torch.Tensor:
+        """(B, 77) token ids; the BPE vocabulary ships with open_clip, so this works offline."""
+        if self._tokenizer is None:
+            self._tokenizer = open_clip.get_tokenizer(self.model_name)
+        return self._tokenizer(list(texts)).to(self.positional_embedding.device)
+
+    def embed(self, token_ids: torch.Tensor) -> torch.Tensor:
+        return self.token_embedding(token_ids) + self.positional_embedding
+
+    def layer(self, index: int, x: torch.Tensor) -> torch.Tensor:
+        """Run text layer `index` (0-based) under CLIP's causal mask."""
+        return self.blocks[index](x, attn_mask=self.attn_mask)
+
+    def run_all(self, token_ids: torch.Tensor) -> torch.Tensor:
+        x = self.embed(token_ids)
+        for index in range(len(self.blocks)):
+            x = self.layer(index, x)
+        return x
+
+    def keep_first_layers(self, count: int) -> None:
+        """Drop the layers after `count`: a method that never reads them should not hold them."""
+        if not 1 <= count <= len(self.blocks):
+            raise ValueError(f"the text tower has {len(self.blocks)} layers; cannot keep {count}")
+        self.blocks = self.blocks[:count]
+
+    def load_clip_state_dict(self, state: dict[str, torch.Tensor], source: str) -> None:
+        """Load from an open_clip CLIP state dict (`transformer.resblocks.*`), a CustomTextCLIP
+        one (`text.transformer.resblocks.*`) or this module's own (`blocks.*`)."""
+        ours: dict[str, torch.Tensor] = {}
+        for key, value in state.items():
+            key = key.removeprefix("text.")
+            if key.startswith("transformer.resblocks."):
+                key = "blocks." + key.removeprefix("transformer.resblocks.")
+            if key in ("token_embedding.weight", "positional_embedding") or key.startswith("blocks."):
+                ours[key] = value
+        expected = self.state_dict()
+        missing = sorted(k for k in expected if k not in ours)
+        wrong_shape = sorted(
+            f"{k}: file {tuple(ours[k].shape)} vs model {tuple(expected[k].shape)}"
+            for k in expected
+            if k in ours and ours[k].shape != expected[k].shape
+        )
+        if missing or wrong_shape:
+            raise ValueError(
+                f"text checkpoint {source!r} does not match the CLIP text tower "
+                f"(width {self.width}, {len(self.blocks)} layers): missing keys {missing[:10]}"
+                f"{' ...' if len(missing) > 10 else ''}; shape mismatches {wrong_shape[:5]}"
+            )
+        # layers of the file beyond the ones kept here are ignored
+        self.load_state_dict({k: ours[k] for k in expected})
+
+
+def create_text_tower(
+    model_name: str = "ViT-B-16",
+    pretrained_tag: str | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    width: int | None = None,
+    layers: int | None = None,
+    heads: int | None = None,
+    quick_gelu: bool | None = None,
+) -> CLIPTextLayers:
+    """Text layers with weights from a local file, an open_clip pretrained tag, or random.
+
+    quick_gelu=None follows the tag (OpenAI's CLIP weights were trained with QuickGELU).
+    """
+    if quick_gelu is None:
+        tag_cfg = open_clip.get_pretrained_cfg(model_name, pretrained_tag) if pretrained_tag else {}
+        quick_gelu = bool(tag_cfg.get("quick_gelu", False))
+    text = CLIPTextLayers(model_name, width=width, layers=layers, heads=heads, quick_gelu=quick_gelu)
+    if checkpoint is not None:
+        text.load_clip_state_dict(load_state_dict_file(checkpoint), str(checkpoint))
+    elif pretrained_tag:
+        known = open_clip.list_pretrained_tags_by_model(model_name)
+        if pretrained_tag not in known:
+            raise ValueError(f"open_clip {model_name!r} has no pretrained tag {pretrained_tag!r}; known: {known}")
+        check_hub_or_fail(f"open_clip weights {model_name}/{pretrained_tag}", "text_checkpoint")
+        try:
+            clip = open_clip.create_model(model_name, pretrained=pretrained_tag, force_quick_gelu=quick_gelu)
+        except (OSError, RuntimeError) as error:
+            raise RuntimeError(
+                f"could not load open_clip weights {model_name}/{pretrained_tag} ({type(error).__name__}: "
+                f"{error}). Pass a local file with text_checkpoint=/path/to/file or set pretrained to false."
+            ) from error
+        text.load_clip_state_dict(clip.state_dict(), f"{model_name}/{pretrained_tag}")
+    return text

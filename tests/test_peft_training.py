@@ -1,0 +1,89 @@
+"""Training the affordance model on generated ADL scenes: a tiny PT-deep overfits a few
+samples, and a Lightning run logs parameter counts and metrics, saves media and reloads
+from its checkpoint alone."""
+
+import csv
+
+import lightning as L
+import pytest
+import torch
+from lightning.pytorch.loggers import CSVLogger
+
+from affordflow.callbacks.heatmaps import AffordanceHeatmapCallback
+from affordflow.datamodules.adl import ADLAffordanceDataModule, generate_dataset
+from affordflow.peft import AffordanceModule
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    # tiny models on a shared 2-core machine: a second intra-op thread only adds contention (15x slower here)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+SIZE = 64
+TINY = dict(model_size="tiny", pretrained=False, image_size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def adl_dir(tmp_path_factory):
+    return str(generate_dataset(tmp_path_factory.mktemp("adl") / "data", num_scenes=4, image_size=SIZE, progress=False))
+
+
+def _datamodule(adl_dir, batch_size):
+    return ADLAffordanceDataModule(data_dir=adl_dir, image_size=SIZE, batch_size=batch_size, val_fraction=0.25)
+
+
+def test_tiny_pt_deep_overfits_a_few_adl_samples(adl_dir):
+    torch.manual_seed(0)
+    datamodule = _datamodule(adl_dir, batch_size=6)
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.val_dataloader()))  # one scene, six different task prompts
+    model = AffordanceModule(method="pt_deep", **TINY)
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
+
+    def heatmap_error():
+        return torch.nn.functional.mse_loss(model.predict_heatmap(batch["image"], batch["text"]), batch["heatmap"])
+
+    untrained = heatmap_error().item()  # the zero map (zero-initialised head): the best constant guess
+    for _ in range(100):
+        loss = torch.nn.functional.mse_loss(model(batch["image"], batch["text"]), batch["heatmap"])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    trained = heatmap_error().item()
+    assert trained < 0.2 * untrained, (untrained, trained)
+
+
+def test_lightning_run_logs_counts_saves_media_and_reloads(adl_dir, tmp_path):
+    torch.manual_seed(0)
+    vit_file = tmp_path / "vit.pth"  # weights from a local file, deleted before reloading below
+    torch.save(AffordanceModule(method="pt_deep", **TINY).method.vit.state_dict(), vit_file)
+    model = AffordanceModule(method="pt_deep", warmup_steps=2, lr_decay_steps=100, centre_error_per_batch=2,
+                             vit_checkpoint=str(vit_file), **TINY)
+    callback = AffordanceHeatmapCallback(num_images=2)
+    trainer = L.Trainer(
+        max_steps=2, limit_train_batches=2, limit_val_batches=2, num_sanity_val_steps=0,
+        logger=CSVLogger(tmp_path), callbacks=[callback], enable_progress_bar=False,
+        enable_model_summary=False, default_root_dir=tmp_path, accelerator="cpu",
+    )
+    trainer.fit(model, datamodule=_datamodule(adl_dir, batch_size=4))
+
+    names = sorted(path.name for path in callback.saved_paths)
+    assert names == ["overlays_epoch0.png", "tsne_epoch0.png"] and all(p.stat().st_size > 0 for p in callback.saved_paths)
+    with open(tmp_path / "lightning_logs" / "version_0" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    trainable = sum(p.numel() for p in model.parameters() if p.requires_grad)
+    assert any(row.get("model/trainable_params") == str(trainable) for row in rows)
+    assert any(row.get("val/heatmap_mse") for row in rows) and any(row.get("val/centre_error_px") for row in rows)
+
+    checkpoint = tmp_path / "model.ckpt"
+    trainer.save_checkpoint(checkpoint)
+    vit_file.unlink()  # the checkpoint alone must be enough
+    reloaded = AffordanceModule.load_from_checkpoint(checkpoint)
+    images, texts = torch.rand(2, 3, SIZE, SIZE), ["wipe the nose", "feed the human"]
+    model.train()
+    torch.testing.assert_close(reloaded.predict_heatmap(images, texts), model.predict_heatmap(images, texts))
+    assert model.training, "predict_heatmap must restore the training mode it found"
