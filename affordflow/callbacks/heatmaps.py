@@ -36,7 +36,9 @@ class AffordanceHeatmapCallback(L.Callback):
         self._texts_by_task: dict[int, str] = {}
 
     def _active(self, trainer: L.Trainer) -> bool:
-        return not trainer.sanity_checking and (trainer.current_epoch + 1) % self.every_n_epochs == 0
+        # media are written once, by global rank zero
+        return (trainer.is_global_zero and not trainer.sanity_checking
+                and (trainer.current_epoch + 1) % self.every_n_epochs == 0)
 
     def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._reset()
