@@ -6,6 +6,8 @@ episodes/scenes); everything else about the config, callbacks included, is used 
 
 from pathlib import Path
 
+import h5py
+import numpy as np
 import pytest
 import yaml
 
@@ -46,17 +48,49 @@ def tiny_overrides(config: dict) -> list[str]:
     return out
 
 
+SIM_DATAMODULES = ("affordflow.datamodules.robomimic.RobomimicDataModule",
+                   "affordflow.datamodules.kitchen.KitchenDataModule")
+
+
+def write_sim_data(config: dict, root: Path) -> None:
+    """Small demonstrations at a Kitchen/Transport/Lift config's data path (relative to
+    `root`), in its format, with the observation keys and sizes of model.init_args.shapes."""
+    shapes = config["model"]["init_args"]["shapes"]
+    action_dim = config["model"]["init_args"]["action_dim"]
+    path = root / config["data"]["init_args"]["path"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    lengths = (40, 35, 50)
+    if path.suffix == ".hdf5":  # robomimic layout
+        with h5py.File(path, "w") as f:
+            for i, n in enumerate(lengths):
+                for key, shape in shapes.items():
+                    f.create_dataset(f"data/demo_{i}/obs/{key}", data=rng.normal(size=(n, *shape)).astype(np.float32))
+                f.create_dataset(f"data/demo_{i}/actions", data=rng.uniform(-1, 1, (n, action_dim)).astype(np.float32))
+    else:  # Diffusion Policy kitchen arrays
+        path.mkdir(parents=True, exist_ok=True)
+        longest = max(lengths)
+        np.save(path / "observations_seq.npy", rng.normal(size=(len(lengths), longest, 60)))
+        np.save(path / "actions_seq.npy", rng.uniform(-1, 1, (len(lengths), longest, action_dim)))
+        np.save(path / "existence_mask.npy", (np.arange(longest)[None] < np.array(lengths)[:, None]).astype(float))
+
+
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
 def test_config_runs(path, tmp_path, monkeypatch, pusht_zarr, adl_cache):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("AFFORDFLOW_PUSHT_ZARR", str(pusht_zarr))
     config = yaml.safe_load(path.read_text())
+    if config.get("data", {}).get("class_path") in SIM_DATAMODULES:
+        write_sim_data(config, tmp_path)
     cli = main([
         "--config", str(path), "--trainer.fast_dev_run=1", "--progress_bar.refresh_rate=0",
         "--trainer.logger=lightning.pytorch.loggers.CSVLogger", "--trainer.logger.save_dir=outputs",
         *tiny_overrides(config),
     ])
     assert cli.trainer.global_step == 1
+    if hasattr(cli.datamodule, "shapes") and "shapes" in config["model"]["init_args"]:
+        expected = {k: tuple(v) for k, v in cli.model.hparams.shapes.items()}
+        assert {k: tuple(v) for k, v in cli.datamodule.shapes.items()} == expected
     assert cli.model.hparams, "the model must save its hyperparameters so a checkpoint alone rebuilds it"
 
 

@@ -1,0 +1,180 @@
+"""Demonstrations in robomimic's hdf5 layout (published datasets and our expert demos).
+
+    data/demo_<i>/obs/<key>   (T, ...) per-step observations
+    data/demo_<i>/actions     (T, Da)
+    data/demo_<i>             attrs: num_samples
+
+Episodes are read in numeric order (demo_0, demo_1, ..., demo_10), the `obs_keys` chosen
+by the config are flattened to (T, D) float32, and training windows follow the Diffusion
+Policy convention (`datamodules/sequence.py`). Batches are raw (un-normalized):
+{"obs": {key: (B, To, D)}, "action": (B, Tp, Da)}.
+
+robomimic's low-dim key names: "object", "robot0_eef_pos", "robot0_eef_quat",
+"robot0_gripper_qpos" (+ "robot1_*" for Transport); `affordflow.envs.robosuite_envs`
+emits the same names, `affordflow.envs.kitchen` its own ("state", ...).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from affordflow.registry import DATAMODULES
+
+from .sequence import WindowedDataset, split_episodes
+
+ACTION_KEY = "action"
+MAKE_DEMOS_HINT = "make one with `python -m affordflow.envs.demos --env lift|kitchen|transport --episodes N --out FILE.hdf5`"
+
+
+def _demo_names(data) -> list[str]:
+    names = [n for n in data.keys() if re.fullmatch(r"demo_\d+", n)]
+    return sorted(names, key=lambda n: int(n.split("_")[1]))
+
+
+def load_robomimic_hdf5(
+    path: str | Path, obs_keys: list[str], max_episodes: int | None = None
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Concatenated per-step arrays ({obs key: (N, D)}, "action": (N, Da)) and episode_ends."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"robomimic hdf5 dataset not found at {path}; {MAKE_DEMOS_HINT}")
+    try:
+        file = h5py.File(path, "r")
+    except OSError as error:
+        raise ValueError(f"{path} is not a readable hdf5 file ({error}); expected robomimic's data/demo_<i> layout") from error
+    with file:
+        if "data" not in file or not _demo_names(file["data"]):
+            raise ValueError(f"{path} has no data/demo_<i> groups: not a robomimic dataset")
+        names = _demo_names(file["data"])[:max_episodes]
+        available = sorted(file["data"][names[0]]["obs"].keys()) if "obs" in file["data"][names[0]] else []
+        missing = [k for k in obs_keys if k not in available]
+        if missing:
+            raise KeyError(f"{path}: obs key(s) {missing} not in the dataset; available obs keys: {available}")
+        columns: dict[str, list[np.ndarray]] = {k: [] for k in [*obs_keys, ACTION_KEY]}
+        lengths = []
+        for name in names:
+            demo = file["data"][name]
+            actions = np.asarray(demo["actions"], dtype=np.float32)
+            for key in obs_keys:
+                values = np.asarray(demo["obs"][key], dtype=np.float32)
+                if len(values) != len(actions):
+                    raise ValueError(f"{path}: {name}/obs/{key} has {len(values)} steps, actions has {len(actions)}")
+                columns[key].append(values.reshape(len(values), -1))
+            columns[ACTION_KEY].append(actions.reshape(len(actions), -1))
+            lengths.append(len(actions))
+    if min(lengths) < 1:
+        raise ValueError(f"{path}: an episode has no steps")
+    arrays = {key: np.concatenate(parts) for key, parts in columns.items()}
+    for key, values in arrays.items():
+        if not np.isfinite(values).all():
+            raise ValueError(f"{path}: data for {key!r} contains NaN or inf")
+    return arrays, np.cumsum(lengths)
+
+
+class SequenceDataModule(L.LightningDataModule):
+    """Shared windowing, splitting and loaders; subclasses implement `_load()`."""
+
+    def __init__(
+        self,
+        obs_keys: list[str],
+        n_obs_steps: int,
+        horizon: int,
+        n_action_steps: int,
+        batch_size: int,
+        val_ratio: float,
+        max_train_episodes: int | None,
+        seed: int,
+        num_workers: int,
+    ):
+        super().__init__()
+        if not obs_keys:
+            raise ValueError("obs_keys must name at least one observation key")
+        self.obs_keys = list(obs_keys)
+        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.val_ratio, self.max_train_episodes, self.seed = val_ratio, max_train_episodes, seed
+        self._loaded = False
+
+    def _load(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        raise NotImplementedError
+
+    def _ensure_loaded(self) -> None:
+        if self._loaded:
+            return
+        self.arrays, self.episode_ends = self._load()
+        self.shapes = {key: tuple(self.arrays[key].shape[1:]) for key in self.obs_keys}
+        self.action_dim = int(self.arrays[ACTION_KEY].shape[1])
+        self.train_mask, self.val_mask = split_episodes(
+            len(self.episode_ends), self.val_ratio, self.seed, self.max_train_episodes
+        )
+        windows = dict(
+            arrays=self.arrays, episode_ends=self.episode_ends, obs_keys=self.obs_keys, action_key=ACTION_KEY,
+            n_obs_steps=self.n_obs_steps, horizon=self.horizon, n_action_steps=self.n_action_steps,
+        )
+        self.train_set = WindowedDataset(episode_mask=self.train_mask, **windows)
+        self.val_set = WindowedDataset(episode_mask=self.val_mask, **windows)
+        self._loaded = True
+
+    def setup(self, stage: str | None = None) -> None:
+        self._ensure_loaded()
+
+    def _rows(self, mask: np.ndarray) -> np.ndarray:
+        starts = np.concatenate([[0], self.episode_ends[:-1]])
+        return np.concatenate([np.arange(s, e) for s, e, keep in zip(starts, self.episode_ends, mask) if keep])
+
+    def get_normalizer_data(self) -> dict[str, torch.Tensor]:
+        """Every training frame of each obs key and of "action"."""
+        self._ensure_loaded()
+        rows = self._rows(self.train_mask)
+        return {key: torch.from_numpy(self.arrays[key][rows]) for key in [*self.obs_keys, ACTION_KEY]}
+
+    def _loader(self, dataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        self._ensure_loaded()
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self._ensure_loaded()
+        return self._loader(self.val_set, shuffle=False)
+
+
+@DATAMODULES.register("robomimic")
+class RobomimicDataModule(SequenceDataModule):
+    """robomimic hdf5 demonstrations; `shapes` / `action_dim` are known after construction."""
+
+    def __init__(
+        self,
+        path: str,
+        obs_keys: list[str],
+        n_obs_steps: int = 2,
+        horizon: int = 16,
+        n_action_steps: int = 8,
+        batch_size: int = 256,
+        val_ratio: float = 0.02,
+        max_train_episodes: int | None = None,
+        max_episodes: int | None = None,
+        seed: int = 42,
+        num_workers: int = 0,
+    ):
+        super().__init__(
+            obs_keys, n_obs_steps, horizon, n_action_steps, batch_size, val_ratio, max_train_episodes, seed, num_workers
+        )
+        self.path = Path(path)
+        self.max_episodes = max_episodes
+        self._ensure_loaded()  # low-dim data is small; a bad path fails at config time
+
+    def _load(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        return load_robomimic_hdf5(self.path, self.obs_keys, self.max_episodes)
