@@ -28,9 +28,9 @@ def test_window_shapes(datamodule):
 def test_split_is_by_episode(datamodule):
     assert not (datamodule.train_mask & datamodule.val_mask).any()
     assert datamodule.train_mask.sum() == 6 and datamodule.val_mask.sum() == 2
-    train_rows = {r for s in datamodule.episode_slices(datamodule.train_mask) for r in range(s.start, s.stop)}
-    val_rows = {r for s in datamodule.episode_slices(datamodule.val_mask) for r in range(s.start, s.stop)}
-    assert not train_rows & val_rows
+    train_rows = set(datamodule.episode_rows(datamodule.train_mask))
+    val_rows = set(datamodule.episode_rows(datamodule.val_mask))
+    assert not train_rows & val_rows and len(train_rows | val_rows) == datamodule.episode_ends[-1]
 
 
 def test_edge_padding_matches_raw_data(pusht_zarr, datamodule):

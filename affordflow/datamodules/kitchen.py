@@ -22,7 +22,8 @@ import numpy as np
 
 from affordflow.registry import DATAMODULES
 
-from .robomimic import ACTION_KEY, SequenceDataModule, load_robomimic_hdf5
+from .robomimic import load_robomimic_hdf5
+from .sequence import ACTION_KEY, SequenceDataModule
 
 DOWNLOAD_URL = "https://diffusion-policy.cs.columbia.edu/data/training/kitchen.zip"
 ARRAY_FILES = ("observations_seq.npy", "actions_seq.npy", "existence_mask.npy")

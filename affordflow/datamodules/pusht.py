@@ -16,14 +16,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import lightning as L
 import numpy as np
-import torch
-from torch.utils.data import DataLoader
 
 from affordflow.registry import DATAMODULES
 
-from .sequence import WindowedDataset, split_episodes
+from .sequence import SequenceDataModule
 
 DOWNLOAD_URL = "https://diffusion-policy.cs.columbia.edu/data/training/pusht.zip"
 ZARR_NAME = "pusht_cchi_v7_replay.zarr"
@@ -77,7 +74,10 @@ def load_pusht_zarr(path: str | Path, obs_type: str, max_episodes: int | None = 
 
 
 @DATAMODULES.register("pusht")
-class PushTDataModule(L.LightningDataModule):
+class PushTDataModule(SequenceDataModule):
+    """Push-T windows; the zarr is read on first use (setup), not at config time, since the
+    image variant holds 25,650 frames."""
+
     def __init__(
         self,
         zarr_path: str | None = None,
@@ -92,54 +92,19 @@ class PushTDataModule(L.LightningDataModule):
         seed: int = 42,
         num_workers: int = 0,
     ):
-        super().__init__()
         if obs_type not in OBS_TYPES:
             raise ValueError(f"pusht: unknown obs_type {obs_type!r}; choose one of {OBS_TYPES}")
+        obs_keys = ["keypoint", "agent_pos"] if obs_type == "keypoint" else ["image", "agent_pos"]
+        super().__init__(
+            obs_keys, n_obs_steps, horizon, n_action_steps, batch_size, val_ratio, max_train_episodes, seed, num_workers
+        )
         self.zarr_path = Path(zarr_path) if zarr_path else default_zarr_path()
         self.obs_type = obs_type
-        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
-        self.batch_size, self.num_workers = batch_size, num_workers
-        self.val_ratio, self.max_train_episodes, self.max_episodes = val_ratio, max_train_episodes, max_episodes
-        self.seed = seed
-        self.obs_keys = ["keypoint", "agent_pos"] if obs_type == "keypoint" else ["image", "agent_pos"]
+        self.max_episodes = max_episodes
+        # known without reading the data, so a policy config can be checked against them
         self.shapes = {"keypoint": (18,), "agent_pos": (2,)} if obs_type == "keypoint" else {
             "image": (3, 96, 96), "agent_pos": (2,)}
         self.action_dim = 2
-        self._loaded = False
 
-    def setup(self, stage: str | None = None) -> None:
-        if self._loaded:
-            return
-        self.arrays, self.episode_ends = load_pusht_zarr(self.zarr_path, self.obs_type, self.max_episodes)
-        self.train_mask, self.val_mask = split_episodes(
-            len(self.episode_ends), self.val_ratio, self.seed, self.max_train_episodes
-        )
-        windows = dict(
-            arrays=self.arrays, episode_ends=self.episode_ends, obs_keys=self.obs_keys, action_key="action",
-            n_obs_steps=self.n_obs_steps, horizon=self.horizon, n_action_steps=self.n_action_steps,
-        )
-        self.train_set = WindowedDataset(episode_mask=self.train_mask, **windows)
-        self.val_set = WindowedDataset(episode_mask=self.val_mask, **windows)
-        self._loaded = True
-
-    def episode_slices(self, mask: np.ndarray) -> list[slice]:
-        starts = np.concatenate([[0], self.episode_ends[:-1]])
-        return [slice(int(s), int(e)) for s, e, keep in zip(starts, self.episode_ends, mask) if keep]
-
-    def get_normalizer_data(self) -> dict[str, torch.Tensor]:
-        self.setup()
-        rows = np.concatenate([np.arange(s.start, s.stop) for s in self.episode_slices(self.train_mask)])
-        keys = [k for k in self.obs_keys if len(self.shapes[k]) == 1] + ["action"]
-        return {key: torch.from_numpy(self.arrays[key][rows]) for key in keys}
-
-    def _loader(self, dataset, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0, drop_last=False,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
+    def _load(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        return load_pusht_zarr(self.zarr_path, self.obs_type, self.max_episodes)

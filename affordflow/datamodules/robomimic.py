@@ -19,16 +19,12 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import lightning as L
 import numpy as np
-import torch
-from torch.utils.data import DataLoader
 
 from affordflow.registry import DATAMODULES
 
-from .sequence import WindowedDataset, split_episodes
+from .sequence import ACTION_KEY, SequenceDataModule
 
-ACTION_KEY = "action"
 MAKE_DEMOS_HINT = "make one with `python -m affordflow.envs.demos --env lift|kitchen|transport --episodes N --out FILE.hdf5`"
 
 
@@ -77,78 +73,6 @@ def load_robomimic_hdf5(
         if not np.isfinite(values).all():
             raise ValueError(f"{path}: data for {key!r} contains NaN or inf")
     return arrays, np.cumsum(lengths)
-
-
-class SequenceDataModule(L.LightningDataModule):
-    """Shared windowing, splitting and loaders; subclasses implement `_load()`."""
-
-    def __init__(
-        self,
-        obs_keys: list[str],
-        n_obs_steps: int,
-        horizon: int,
-        n_action_steps: int,
-        batch_size: int,
-        val_ratio: float,
-        max_train_episodes: int | None,
-        seed: int,
-        num_workers: int,
-    ):
-        super().__init__()
-        if not obs_keys:
-            raise ValueError("obs_keys must name at least one observation key")
-        self.obs_keys = list(obs_keys)
-        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
-        self.batch_size, self.num_workers = batch_size, num_workers
-        self.val_ratio, self.max_train_episodes, self.seed = val_ratio, max_train_episodes, seed
-        self._loaded = False
-
-    def _load(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        raise NotImplementedError
-
-    def _ensure_loaded(self) -> None:
-        if self._loaded:
-            return
-        self.arrays, self.episode_ends = self._load()
-        self.shapes = {key: tuple(self.arrays[key].shape[1:]) for key in self.obs_keys}
-        self.action_dim = int(self.arrays[ACTION_KEY].shape[1])
-        self.train_mask, self.val_mask = split_episodes(
-            len(self.episode_ends), self.val_ratio, self.seed, self.max_train_episodes
-        )
-        windows = dict(
-            arrays=self.arrays, episode_ends=self.episode_ends, obs_keys=self.obs_keys, action_key=ACTION_KEY,
-            n_obs_steps=self.n_obs_steps, horizon=self.horizon, n_action_steps=self.n_action_steps,
-        )
-        self.train_set = WindowedDataset(episode_mask=self.train_mask, **windows)
-        self.val_set = WindowedDataset(episode_mask=self.val_mask, **windows)
-        self._loaded = True
-
-    def setup(self, stage: str | None = None) -> None:
-        self._ensure_loaded()
-
-    def _rows(self, mask: np.ndarray) -> np.ndarray:
-        starts = np.concatenate([[0], self.episode_ends[:-1]])
-        return np.concatenate([np.arange(s, e) for s, e, keep in zip(starts, self.episode_ends, mask) if keep])
-
-    def get_normalizer_data(self) -> dict[str, torch.Tensor]:
-        """Every training frame of each obs key and of "action"."""
-        self._ensure_loaded()
-        rows = self._rows(self.train_mask)
-        return {key: torch.from_numpy(self.arrays[key][rows]) for key in [*self.obs_keys, ACTION_KEY]}
-
-    def _loader(self, dataset, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        self._ensure_loaded()
-        return self._loader(self.train_set, shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        self._ensure_loaded()
-        return self._loader(self.val_set, shuffle=False)
 
 
 @DATAMODULES.register("robomimic")

@@ -16,9 +16,12 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import DataLoader, Dataset
+
+ACTION_KEY = "action"
 
 
 def split_episodes(
@@ -125,3 +128,83 @@ def _as_float(values: np.ndarray) -> np.ndarray:
     if values.dtype == np.uint8:
         return np.ascontiguousarray(np.moveaxis(values, -1, -3), dtype=np.float32) / 255.0
     return np.asarray(values, dtype=np.float32)
+
+
+class SequenceDataModule(L.LightningDataModule):
+    """Shared windowing, splitting and loaders for step-indexed demonstration datasets.
+
+    Subclasses implement `_load() -> (arrays by key, episode_ends)`; `shapes` and
+    `action_dim` are known once the data are loaded.
+    """
+
+    def __init__(
+        self,
+        obs_keys: list[str],
+        n_obs_steps: int,
+        horizon: int,
+        n_action_steps: int,
+        batch_size: int,
+        val_ratio: float,
+        max_train_episodes: int | None,
+        seed: int,
+        num_workers: int,
+    ):
+        super().__init__()
+        if not obs_keys:
+            raise ValueError("obs_keys must name at least one observation key")
+        self.obs_keys = list(obs_keys)
+        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.val_ratio, self.max_train_episodes, self.seed = val_ratio, max_train_episodes, seed
+        self._loaded = False
+
+    def _load(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        raise NotImplementedError
+
+    def _ensure_loaded(self) -> None:
+        if self._loaded:
+            return
+        self.arrays, self.episode_ends = self._load()
+        self.action_dim = int(self.arrays[ACTION_KEY].shape[1])
+        self.train_mask, self.val_mask = split_episodes(
+            len(self.episode_ends), self.val_ratio, self.seed, self.max_train_episodes
+        )
+        windows = dict(
+            arrays=self.arrays, episode_ends=self.episode_ends, obs_keys=self.obs_keys, action_key=ACTION_KEY,
+            n_obs_steps=self.n_obs_steps, horizon=self.horizon, n_action_steps=self.n_action_steps,
+        )
+        self.train_set = WindowedDataset(episode_mask=self.train_mask, **windows)
+        self.val_set = WindowedDataset(episode_mask=self.val_mask, **windows)
+        # per-step shapes as the policy sees them (uint8 HWC images arrive as float CHW)
+        first = self.train_set[0]["obs"]
+        self.shapes = {key: tuple(first[key].shape[1:]) for key in self.obs_keys}
+        self._loaded = True
+
+    def setup(self, stage: str | None = None) -> None:
+        self._ensure_loaded()
+
+    def episode_rows(self, mask: np.ndarray) -> np.ndarray:
+        """Step indices of the episodes selected by `mask`."""
+        starts = np.concatenate([[0], self.episode_ends[:-1]])
+        return np.concatenate([np.arange(s, e) for s, e, keep in zip(starts, self.episode_ends, mask) if keep])
+
+    def get_normalizer_data(self) -> dict[str, torch.Tensor]:
+        """Every training frame of each low-dim obs key and of "action" (images are not normalized)."""
+        self._ensure_loaded()
+        rows = self.episode_rows(self.train_mask)
+        keys = [key for key in self.obs_keys if len(self.shapes[key]) == 1] + [ACTION_KEY]
+        return {key: torch.from_numpy(self.arrays[key][rows]) for key in keys}
+
+    def _loader(self, dataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        self._ensure_loaded()
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self._ensure_loaded()
+        return self._loader(self.val_set, shuffle=False)
