@@ -15,16 +15,6 @@ TINY_NETS = {
 INPUT_DIM, COND_DIM = 3, 10
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_torch_thread():
-    # tiny models: thread hand-off costs more than it saves, and on a busy 2-core
-    # machine two threads made these tests ~10x slower
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def build_net(name: str, horizon: int, **overrides):
     torch.manual_seed(0)
     return NETWORKS.build(name, {**TINY_NETS[name], **overrides}, input_dim=INPUT_DIM, global_cond_dim=COND_DIM, horizon=horizon)

@@ -11,15 +11,6 @@ from affordflow.peft import AffordanceModule, backbones
 from affordflow.peft.text import create_text_tower
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # tiny models on a shared 2-core machine: a second intra-op thread only adds contention (15x slower here)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 TINY = dict(model_size="tiny", pretrained=False, image_size=32)
 
 

@@ -14,15 +14,6 @@ from affordflow.datamodules.adl import ADLAffordanceDataModule, generate_dataset
 from affordflow.peft import AffordanceModule
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # tiny models on a shared 2-core machine: a second intra-op thread only adds contention (15x slower here)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 SIZE = 64
 TINY = dict(model_size="tiny", pretrained=False, image_size=SIZE)
 

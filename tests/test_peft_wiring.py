@@ -6,15 +6,6 @@ import torch
 from affordflow.peft import AffordanceModule
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # tiny models on a shared 2-core machine: a second intra-op thread only adds contention (15x slower here)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 TINY = dict(model_size="tiny", pretrained=False, image_size=32, vit_depth=4, text_layers=4)
 NUM_PATCH_TOKENS = 1 + (32 // 16) ** 2  # class token + 2x2 patches
 NUM_PROMPTS = 76
