@@ -3,6 +3,10 @@ from pathlib import Path
 
 import pytest
 import torch
+# torchvision pulls in torch._dynamo -> triton, whose LLVM-carrying extension segfaults on
+# load once a Mesa EGL context (MuJoCo rendering) exists in the process; load it first.
+# Training code imports it before any env is built, so only test order can trip this.
+import torchvision  # noqa: F401
 
 # tests never need the network or a wandb account
 os.environ.setdefault("WANDB_MODE", "disabled")
@@ -29,3 +33,31 @@ def adl_cache(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("affordflow_cache")
     os.environ["AFFORDFLOW_CACHE"] = str(path)
     return path
+
+
+# simulator envs are expensive to build: one per test module, closed afterwards
+@pytest.fixture(scope="module")
+def lift():
+    from affordflow.envs.robosuite_envs import LiftEnv
+
+    env = LiftEnv(render_size=64)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def transport():
+    from affordflow.envs.robosuite_envs import TransportEnv
+
+    env = TransportEnv(render_size=64)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def kitchen():
+    from affordflow.envs.kitchen import KitchenEnv
+
+    env = KitchenEnv(render_size=64)
+    yield env
+    env.close()

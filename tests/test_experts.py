@@ -9,25 +9,9 @@ import pytest
 
 from affordflow.envs import demos
 from affordflow.envs.experts import EXPERTS
-from affordflow.envs.kitchen import KitchenEnv
-from affordflow.envs.robosuite_envs import LiftEnv
 
 LIFT_SEEDS = (0, 1, 2)
 KITCHEN_SEED = 1  # measured: all 4 tasks done in 436 steps
-
-
-@pytest.fixture(scope="module")
-def lift():
-    env = LiftEnv(render_size=64)
-    yield env
-    env.close()
-
-
-@pytest.fixture(scope="module")
-def kitchen():
-    env = KitchenEnv(render_size=64)
-    yield env
-    env.close()
 
 
 def _replay(env, seed, actions):

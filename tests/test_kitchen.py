@@ -10,11 +10,9 @@ from affordflow.envs.multistep import MultiStepWrapper
 from affordflow.registry import ENVS
 
 
-@pytest.fixture(scope="module")
-def env():
-    env = KitchenEnv(render_size=64)
-    yield env
-    env.close()
+@pytest.fixture
+def env(kitchen):
+    return kitchen  # the module's shared FrankaKitchen env (tests/conftest.py)
 
 
 def _rollout(env, seed, n_steps=30):

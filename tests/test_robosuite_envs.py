@@ -6,22 +6,8 @@ import numpy as np
 import pytest
 
 from affordflow.envs.multistep import MultiStepWrapper
-from affordflow.envs.robosuite_envs import LiftEnv, TransportEnv
+from affordflow.envs.robosuite_envs import LiftEnv
 from affordflow.registry import ENVS
-
-
-@pytest.fixture(scope="module")
-def lift():
-    env = LiftEnv(render_size=64)
-    yield env
-    env.close()
-
-
-@pytest.fixture(scope="module")
-def transport():
-    env = TransportEnv(render_size=64)
-    yield env
-    env.close()
 
 
 def _episode(env, seed, n_steps=15):
