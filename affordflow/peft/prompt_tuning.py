@@ -57,13 +57,7 @@ class PromptTuning(AffordanceMethod):
             self.insert_layers = selected
         # layers that see prompt tokens in their input (for readers and the wiring test)
         self.prompted_layers = list(range(self.insert_layers[0], self.num_vision_layers))
-        needed_text_layers = self.insert_layers[-1] + 1
-        if needed_text_layers > len(text.blocks):
-            raise ValueError(
-                f"vision layer {needed_text_layers} needs text layer {needed_text_layers}, but the text "
-                f"tower has only {len(text.blocks)} layers; give it more layers or pick lower prompt layers"
-            )
-        text.keep_first_layers(needed_text_layers)
+        text.keep_first_layers(self.insert_layers[-1] + 1)  # text layer i feeds vision layer i
         self.prompt_projection = PromptProjection(text.width, vit.embed_dim, text.num_prompt_tokens)
         self._set_trainable()
 

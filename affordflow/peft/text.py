@@ -82,9 +82,15 @@ class CLIPTextLayers(nn.Module):
         return x
 
     def keep_first_layers(self, count: int) -> None:
-        """Drop the layers after `count`: a method that never reads them should not hold them."""
+        """Drop the layers after `count`: a method that never reads them should not hold them.
+
+        Methods pair text layer i with vision layer i, so `count` is the last vision layer
+        that reads text."""
         if not 1 <= count <= len(self.blocks):
-            raise ValueError(f"the text tower has {len(self.blocks)} layers; cannot keep {count}")
+            raise ValueError(
+                f"vision layer {count} needs text layer {count}, but the text tower has only "
+                f"{len(self.blocks)} layers; give it more layers or pick lower prompt layers"
+            )
         self.blocks = self.blocks[:count]
 
     def load_clip_state_dict(self, state: dict[str, torch.Tensor], source: str) -> None:

@@ -50,13 +50,7 @@ class CrossAttention(AffordanceMethod):
     ):
         super().__init__(vit, text)
         self.fusion_layers = select_layers(self.num_vision_layers, depth, location)
-        needed_text_layers = self.fusion_layers[-1] + 1
-        if needed_text_layers > len(text.blocks):
-            raise ValueError(
-                f"vision layer {needed_text_layers} needs text layer {needed_text_layers}, but the text "
-                f"tower has only {len(text.blocks)} layers"
-            )
-        text.keep_first_layers(needed_text_layers)
+        text.keep_first_layers(self.fusion_layers[-1] + 1)  # text layer i feeds vision layer i
         set_trainable(self.vit, False)
         set_trainable(self.text, False)
         set_trainable(self.text.blocks, True)
