@@ -58,7 +58,6 @@ class Policy(L.LightningModule):
     ):
         super().__init__()
         self.save_hyperparameters()
-        self.check_config(dict(self.hparams))
         if n_obs_steps < 1 or horizon < 1 or n_action_steps < 1:
             raise ValueError("n_obs_steps, horizon and n_action_steps must all be >= 1")
         if n_obs_steps - 1 + n_action_steps > horizon:
