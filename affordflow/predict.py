@@ -110,8 +110,15 @@ def resize(x: torch.Tensor, size: int, mode: str = "bilinear") -> torch.Tensor:
 class Pipeline:
     """An affordance model and an ADL policy joined: (image, instruction) -> trajectory."""
 
-    def __init__(self, affordance, policy, policy_input: PolicyInput, device: str = "cpu"):
+    def __init__(self, affordance, policy, policy_input: PolicyInput, device: str = "cpu", precision: str = "fp32"):
+        if precision not in ("fp32", "bf16"):
+            raise UserError(f"precision must be fp32 or bf16, got {precision!r}")
         self.affordance, self.policy, self.input, self.device = affordance, policy, policy_input, device
+        # bf16: the affordance model's weights themselves in bf16, read directly by the kernels
+        # (half the bytes of the ViT per call); the policy has its own `inference_precision`
+        self.affordance_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        if affordance is not None:
+            affordance.to(self.affordance_dtype)
         if policy_input.heatmaps == "parts":
             raise UserError("this policy reads ordered per-part heatmaps, which the affordance model does not predict; "
                             "use a policy trained with heatmaps: sum (configs/adl_flow.yaml and its deltas)")
@@ -120,7 +127,7 @@ class Pipeline:
 
     @classmethod
     def from_checkpoints(cls, affordance_ckpt: str | Path | None, policy_ckpt: str | Path,
-                         device: str | None = None) -> "Pipeline":
+                         device: str | None = None, precision: str = "fp32") -> "Pipeline":
         from affordflow.peft.module import AffordanceModule
         from affordflow.policies import Policy
 
@@ -133,7 +140,7 @@ class Pipeline:
             read_checkpoint(affordance_ckpt, expect=AffordanceModule)
             affordance = AffordanceModule.load_from_checkpoint(str(affordance_ckpt), map_location=device).eval()
         policy = Policy.load_from_checkpoint(str(policy_ckpt), map_location=device).eval()
-        return cls(affordance, policy, policy_input, device)
+        return cls(affordance, policy, policy_input, device, precision)
 
     @property
     def min_image_size(self) -> int:
@@ -178,7 +185,8 @@ class Pipeline:
         if self.input.heatmaps == "sum":
             start = time.perf_counter()
             affordance_size = int(self.affordance.image_size)
-            heatmap_t = self.affordance.predict_heatmap(resize(image_t, affordance_size).clamp(0, 1), [primitive])
+            affordance_image = resize(image_t, affordance_size).clamp(0, 1).to(self.affordance_dtype)
+            heatmap_t = self.affordance(affordance_image, [primitive]).float()  # eval mode, no grad (above)
             ms["affordance"] = 1000 * (time.perf_counter() - start)
             heatmap = heatmap_t[0].float().clamp(0, 1).cpu().numpy()
             channels.append(resize(heatmap_t[:, None].float(), size).clamp(0, 1))
@@ -278,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("overlay.png"), help="overlay picture (default: overlay.png)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                        help="affordance model weights and activations (bf16: about 3x faster on CPUs with AMX; "
+                             "see docs/performance.md); the policy follows its own inference_precision")
     return parser
 
 
@@ -302,7 +313,7 @@ def main(argv: list[str] | None = None) -> Prediction:
             except (OSError, ValueError) as error:
                 raise UserError(f"--depth {args.depth} is not a .npy depth map: {error}") from error
             check_depth(depth, rgb)
-    pipeline = Pipeline.from_checkpoints(args.affordance, args.policy, device=args.device)
+    pipeline = Pipeline.from_checkpoints(args.affordance, args.policy, device=args.device, precision=args.precision)
     if pipeline.input.trajectory_space == "3d" and camera is None:
         raise UserError("this policy predicts 3D trajectories; pass --scene (which holds the camera) to see them "
                         "in the image")

@@ -71,13 +71,18 @@ def main() -> None:
         obs = {"image": torch.cat([image, heatmap[:, None]], dim=1)[:, None]}
         rows["affordance (PT-deep ViT-B/16)"] = {"fp32": timed(lambda: affordance.predict_heatmap(image, [primitive]),
                                                                args.rounds)}
+        policy.inference_precision = "fp32"
         rows["policy (flow, 1 step)"] = {"fp32": timed(lambda: policy.predict_chunk(obs), args.rounds)}
-        reference = affordance.predict_heatmap(image, [primitive])
+        policy.inference_precision = "bf16"  # the policy's default ("auto") on CPUs with AMX
+        rows["policy (flow, 1 step)"]["bf16"] = timed(lambda: policy.predict_chunk(obs), args.rounds)
+        # numerics are compared on the pre-decoder tokens: with random weights the decoder's
+        # heatmap is nearly constant, so a heatmap difference would say nothing
+        reference = affordance.features(image, [primitive]).tokens.float()
         affordance.to(torch.bfloat16)
         image_bf16 = image.to(torch.bfloat16)
-        low = affordance(image_bf16, [primitive])  # forward: predict_heatmap casts its input to fp32
+        low = affordance.features(image_bf16, [primitive]).tokens.float()
         rows["affordance (PT-deep ViT-B/16)"]["bf16"] = timed(lambda: affordance(image_bf16, [primitive]), args.rounds)
-        heatmap_error = (low.float() - reference).abs().max().item()
+        token_error = ((low - reference).norm() / reference.norm()).item()
 
     print(f"batch 1, {args.threads} threads, {args.rounds} rounds (median / min ms)")
     print("| stage | fp32 median | fp32 min | bf16 median | bf16 min |")
@@ -99,7 +104,7 @@ def main() -> None:
         total = models + medians["instruction -> primitive", precision]
         print(f"{precision}: affordance + policy {models:.1f} ms = {1000 / models:.1f} Hz; "
               f"with the instruction {total:.1f} ms = {1000 / total:.1f} Hz")
-    print(f"bf16 vs fp32 affordance heatmap: max abs difference {heatmap_error:.4f} (maps in [0, 1])")
+    print(f"bf16 vs fp32 affordance features (pre-decoder tokens): relative L2 difference {token_error:.2e}")
 
 
 if __name__ == "__main__":

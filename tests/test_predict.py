@@ -92,6 +92,20 @@ def test_python_api_and_end_to_end_policy_without_affordance(ckpts, scene):
     assert result.heatmap.shape == (SIZE // 2, SIZE // 2)
 
 
+def test_bf16_affordance_agrees_with_fp32(ckpts, scene):
+    import torch
+
+    with np.load(scene) as arrays:
+        rgb = arrays["rgb"]
+    results = {}
+    for precision in ("fp32", "bf16"):
+        pipeline = Pipeline.from_checkpoints(ckpts["affordance"], ckpts["policy"], device="cpu", precision=precision)
+        assert next(pipeline.affordance.parameters()).dtype == getattr(torch, {"fp32": "float32"}.get(precision, "bfloat16"))
+        results[precision] = pipeline.predict(rgb, "wipe my nose", generator=torch.Generator().manual_seed(0))
+    assert results["bf16"].heatmap.dtype == np.float32
+    np.testing.assert_allclose(results["bf16"].heatmap, results["fp32"].heatmap, atol=2e-2)
+
+
 def assert_one_line_error(code, stdout, err, *expected):
     assert code == 2 and stdout == "" and err.startswith("affordflow.predict: error: ") and "\n" not in err, err
     for text in expected:
