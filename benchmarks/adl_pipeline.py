@@ -1,0 +1,229 @@
+"""What the heatmaps are worth: the paper's Table 3 on generated ADL at CPU scale, one command.
+
+    python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu/version_0/checkpoints/last.ckpt \\
+        [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25]
+
+On the held-out scenes of the affordance model's own split (read from the config.yaml
+saved next to its checkpoint, so no held-out scene was seen by either model), the
+trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 3D: cm) of
+    flow, ground-truth heatmaps      the policy with the generator's labels
+    flow, predicted heatmaps         the same policy, validated on the affordance model's maps
+    flow, end to end                 RGB + the task as an embedding, no heatmap
+    DDPM-16, ground-truth heatmaps   DDPM sampled with 16 steps
+    transformer BC, ground truth     one deterministic prediction
+Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
+(each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
+split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
+Targets (the paper's claims): predicted-heatmap error <= 1.5x the ground-truth error and below
+end to end; flow < DDPM < BC. Writes adl_pipeline.{json,md} and one overlay per task
+(instruction -> predicted heatmap -> trajectory on a held-out scene) to --figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_IMAGE_SIZE = 224
+ROWS = [  # label, model, heatmaps used for validation, sampler steps
+    ("flow, ground-truth heatmaps", "flow", "gt", None),
+    ("flow, predicted heatmaps", "flow", "predicted", None),
+    ("flow, end to end (RGB + task)", "flow_e2e", "gt", None),
+    ("DDPM-16, ground-truth heatmaps", "ddpm", "gt", 16),
+    ("transformer BC, ground-truth heatmaps", "bc", "gt", None),
+]
+BASE = "configs/adl_flow.yaml"
+DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
+          "bc": ["configs/adl/bc.yaml"]}
+DELTA_3D = "configs/adl/flow_rgbd_3d.yaml"
+
+
+def affordance_data(ckpt: Path) -> dict:
+    """The data section (data_dir, num_scenes, seed, val_fraction, ...) the affordance model was trained on."""
+    for folder in (ckpt.parent, *ckpt.parents[:3]):
+        config = folder / "config.yaml"
+        if config.is_file():
+            data = dict(yaml.safe_load(config.read_text())["data"]["init_args"])
+            if data.get("data_dir") and not Path(data["data_dir"]).is_absolute():
+                # relative to where that run was started: the folder holding outputs/<run>/version_N
+                started_in = ckpt.parents[4] if len(ckpt.parents) > 4 else Path.cwd()
+                for base in (started_in, Path.cwd()):
+                    if (base / data["data_dir"]).is_dir():
+                        data["data_dir"] = str((base / data["data_dir"]).resolve())
+                        break
+            return data
+    raise SystemExit(f"no config.yaml next to {ckpt}: pass the checkpoint inside its run folder "
+                     "(outputs/<run>/version_N/checkpoints/last.ckpt)")
+
+
+def data_overrides(data: dict, train_fraction: float) -> list[str]:
+    keys = ("data_dir", "num_scenes", "seed", "val_fraction")
+    out = [f"--data.init_args.{k}={data[k]}" for k in keys if data.get(k) is not None]
+    return out + [f"--data.init_args.train_fraction={train_fraction}"]
+
+
+def train(model: str, space: str, work_dir: Path, overrides: list[str]) -> Path:
+    """Train `model` in `space` once with the shipped configs; later calls reuse the run.
+
+    Each run lives in `work_dir/<model>_<space>_<hash of configs and overrides>/outputs/<run>/version_0/`. A run killed
+    midway resumes exactly from its last.ckpt (saved every 500 steps) on the next call;
+    a `done` file marks a finished one.
+    """
+    configs = [BASE, *DELTAS[model]] + ([DELTA_3D] if space == "3d" else [])
+    # one folder per (configs, overrides): other data or steps never reuse a run
+    key = hashlib.sha1(json.dumps([configs, overrides]).encode()).hexdigest()[:8]
+    run_dir = work_dir / f"{model}_{space}_{key}"
+    done = run_dir / "done"
+    checkpoints = sorted(run_dir.glob("outputs/*/version_*/checkpoints/last.ckpt"))
+    if done.is_file() and checkpoints:
+        return checkpoints[-1]
+    extra = list(overrides)
+    if model == "flow_e2e" and space == "3d":  # RGB-D and the task embedding, still no heatmap
+        extra.append("--data.init_args.heatmaps=none")
+    if checkpoints:  # interrupted earlier: continue it
+        extra.append(f"--ckpt_path={checkpoints[-1]}")
+    command = [sys.executable, "-m", "affordflow.fit"]
+    for config in configs:
+        command += ["--config", str(ROOT / config)]
+    command += extra
+    run_dir.mkdir(parents=True, exist_ok=True)
+    print(f"training {model} {space}: {' '.join(command[3:])}", flush=True)
+    with open(run_dir / "fit.log", "a") as log:
+        result = subprocess.run(command, cwd=run_dir, stdout=log, stderr=subprocess.STDOUT,
+                                env={**os.environ, "WANDB_MODE": "disabled"})
+    if result.returncode != 0:
+        raise SystemExit(f"training {model} {space} failed (exit {result.returncode}); see {run_dir / 'fit.log'}")
+    (checkpoint,) = sorted(run_dir.glob("outputs/*/version_*/checkpoints/last.ckpt"))[-1:]
+    done.write_text(str(checkpoint) + "\n")
+    return checkpoint
+
+
+def validation_data(ckpt: Path, heatmap_source: str | None):
+    """The run's own validation split, with `heatmap_source` for it when given."""
+    import importlib
+
+    config = ckpt.parent.parent / "config.yaml"  # version_N/config.yaml beside version_N/checkpoints/
+    data = yaml.safe_load(config.read_text())["data"]
+    init = dict(data["init_args"])
+    if heatmap_source is not None:
+        init["val_heatmap_source"] = heatmap_source
+    module, _, name = data["class_path"].rpartition(".")
+    datamodule = getattr(importlib.import_module(module), name)(**init)
+    datamodule.prepare_data()
+    datamodule.setup("validate")
+    return datamodule
+
+
+def trajectory_error(policy, datamodule, steps: int | None) -> float:
+    from affordflow.metrics.trajectory import TrajectoryError
+
+    metric = TrajectoryError(datamodule.trajectory_space)
+    generator = torch.Generator().manual_seed(0)
+    for batch in datamodule.val_dataloader():
+        metric.update(policy.predict_chunk(batch["obs"], num_steps=steps, generator=generator).cpu(), batch["action"])
+    return float(metric.compute())
+
+
+def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path) -> list[Path]:
+    """One picture per task: a held-out scene, the task's prompt, predicted heatmap and trajectory."""
+    from affordflow.datamodules.adl import storage
+    from affordflow.predict import Pipeline, draw_overlay
+    from affordflow.sim.adl.tasks import TASKS
+
+    pipeline = Pipeline.from_checkpoints(affordance, policy, device="cpu")
+    root = Path(datamodule.dataset_root())
+    _, val_scenes = datamodule.split_scenes(storage.read_meta(root)["num_scenes"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for index, task in enumerate(TASKS):
+        scene = storage.read_scene(root, val_scenes[index % len(val_scenes)])
+        prediction = pipeline.predict(scene["rgb"], task, depth=scene["depth"], num_steps=None,
+                                      generator=torch.Generator().manual_seed(index))
+        path = out_dir / f"{index:02d}_{task.replace(' ', '_')}.png"
+        draw_overlay(scene["rgb"], prediction, path)
+        paths.append(path)
+    return paths
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser.add_argument("--affordance", type=Path, required=True, help="trained affordance checkpoint")
+    parser.add_argument("--work_dir", type=Path, default=Path("runs/adl_pipeline"))
+    parser.add_argument("--spaces", nargs="+", choices=("2d", "3d"), default=["2d", "3d"])
+    parser.add_argument("--max_steps", type=int, default=1000, help="optimizer steps per policy (default: 1000)")
+    parser.add_argument("--train_fraction", type=float, default=0.25,
+                        help="fraction of the affordance model's training scenes the policies train on")
+    parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
+    args = parser.parse_args()
+    start = time.perf_counter()
+    affordance = args.affordance.resolve()
+    work_dir = args.work_dir.resolve()
+    overrides = [*data_overrides(affordance_data(affordance), args.train_fraction),
+                 f"--trainer.max_steps={args.max_steps}", "--trainer.max_epochs=-1",
+                 # evaluated once at the end, below: no sampling during training (DDPM-100 would dominate)
+                 "--trainer.limit_val_batches=0", "--trainer.callbacks=[]"]
+
+    from affordflow.policies import Policy
+
+    results = []
+    for label, model, heatmaps, steps in ROWS:
+        row = {"method": label}
+        for space in args.spaces:
+            ckpt = train(model, space, work_dir, overrides)
+            datamodule = validation_data(ckpt, str(affordance) if heatmaps == "predicted" else None)
+            policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
+            error = trajectory_error(policy, datamodule, steps)
+            if space == "2d":
+                row.update(error_2d_px=error, error_2d_px_224=error * PAPER_IMAGE_SIZE / datamodule.image_size,
+                           image_size=datamodule.image_size, n_val=len(datamodule.val_set))
+            else:
+                row["error_3d_cm"] = error
+        print(json.dumps(row), flush=True)
+        results.append(row)
+
+    by = {row["method"]: row for row in results}
+    checks = {}
+    for key in ("error_2d_px", "error_3d_cm"):
+        if key not in results[0]:
+            continue
+        gt, pred = by[ROWS[0][0]][key], by[ROWS[1][0]][key]
+        e2e, ddpm, bc = by[ROWS[2][0]][key], by[ROWS[3][0]][key], by[ROWS[4][0]][key]
+        checks[key] = {"predicted <= 1.5 x ground truth": pred <= 1.5 * gt, "predicted < end to end": pred < e2e,
+                       "flow < DDPM < BC": gt < ddpm < bc, "predicted / ground truth": pred / gt}
+    figures = []
+    if "2d" in args.spaces:
+        flow_2d = train("flow", "2d", work_dir, overrides)
+        figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
+    work_dir.mkdir(parents=True, exist_ok=True)
+    (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "figures": figures,
+                                                             "overrides": overrides}, indent=1))
+    size = results[0].get("image_size", "?")
+    lines = [f"| method | 2D error (px at {size}) | 2D error (scaled to 224 px) | 3D error (cm) |", "|---|---|---|---|"]
+    cell = lambda row, key: f"{row[key]:.2f}" if key in row else "-"  # noqa: E731
+    for row in results:
+        lines.append(f"| {row['method']} | {cell(row, 'error_2d_px')} | {cell(row, 'error_2d_px_224')} | "
+                     f"{cell(row, 'error_3d_cm')} |")
+    lines.append("")
+    for key, check in checks.items():
+        ratio = check.pop("predicted / ground truth")
+        lines.append(f"{key}: predicted / ground truth = {ratio:.2f}; " +
+                     "; ".join(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items()))
+    text = "\n".join(lines) + "\n"
+    (work_dir / "adl_pipeline.md").write_text(text)
+    print(text)
+    print(f"adl_pipeline: {(time.perf_counter() - start) / 60:.1f} min; results in {work_dir}")
+
+
+if __name__ == "__main__":
+    main()
