@@ -78,6 +78,18 @@ def user_error_message(error: BaseException) -> str | None:
     return None
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse for affordflow's CLIs: a bad command line is a UserError (one line via `run_cli`)
+    instead of argparse's usage block and SystemExit; subcommands parse the same way."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):
+        raise UserError(f"{message} (--help lists the options)")
+
+
 def run_cli(main: Callable[[list[str] | None], Any], argv: list[str] | None = None, prog: str = "affordflow") -> int:
     """Run a CLI's `main(argv)`; a user error becomes one line on stderr and exit code 2."""
     try:

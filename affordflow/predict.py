@@ -25,7 +25,6 @@ exit code 2, and nothing is written.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -38,7 +37,7 @@ import torch.nn.functional as F
 
 from affordflow.checkpoints import read_checkpoint
 from affordflow.conventions import TASK_ID_KEY
-from affordflow.errors import UserError, run_cli
+from affordflow.errors import ArgumentParser, UserError, run_cli
 
 
 @dataclass
@@ -270,9 +269,8 @@ def read_scene_file(path: Path) -> dict[str, np.ndarray]:
                         f"{error}") from error
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m affordflow.predict", description=__doc__.split("\n\n")[0],
-                                     allow_abbrev=False)
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m affordflow.predict", description=__doc__.split("\n\n")[0])
     parser.add_argument("--affordance", type=Path, default=None,
                         help="affordance checkpoint (AffordanceModule); not needed by an end-to-end policy")
     parser.add_argument("--policy", type=Path, required=True, help="ADL policy checkpoint (Policy)")

@@ -83,11 +83,21 @@ def test_demos_cli_writes_robomimic_hdf5(tmp_path, capsys):
         assert '"env_name": "lift"' in f["data"].attrs["env_args"]
 
 
-def test_demos_cli_rejects_bad_arguments(tmp_path):
-    with pytest.raises(SystemExit):
-        demos.main(["--env", "pusht", "--episodes", "2", "--out", str(tmp_path / "x.hdf5")])
-    with pytest.raises(SystemExit):
-        demos.main(["--env", "lift", "--episodes", "0", "--out", str(tmp_path / "x.hdf5")])
+def test_demos_cli_bad_arguments_are_one_line_and_write_nothing(tmp_path, capsys):
+    out = tmp_path / "x.hdf5"
+    cases = [(["--env", "pusht", "--episodes", "2", "--out", out], "invalid choice: 'pusht'"),
+             (["--env", "lift", "--episodes", "0", "--out", out], "--episodes must be >= 1"),
+             (["--env", "lift", "--episodes", "2", "--out", tmp_path / "x.zarr"], "must be an .hdf5 file"),
+             (["--env", "lift", "--episods", "2", "--out", out], "--episodes")]
+    for args, expected in cases:
+        capsys.readouterr()
+        assert demos.entry([str(a) for a in args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("affordflow.envs.demos: error: ") and "\n" not in err and expected in err, err
+    assert not out.exists()
+    out.write_bytes(b"keep me")  # an existing file is not overwritten
+    assert demos.entry(["--env", "lift", "--episodes", "1", "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err and out.read_bytes() == b"keep me"
 
 
 def test_tiny_policy_trains_on_lift_demos_and_rolls_out(tmp_path):

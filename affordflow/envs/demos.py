@@ -2,6 +2,9 @@
 
     python -m affordflow.envs.demos --env lift --episodes 100 --out data/lift.hdf5 --seed 0
 
+Bad input (an env without an expert, --episodes < 1, an --out that exists or is not .hdf5)
+is one line and exit code 2, and nothing is written.
+
 Episode i is seeded `seed + i` (env reset and expert noise), so a demo replays exactly:
 `env.reset(seed=demo.attrs["seed"])` and then its actions. Only successful episodes are
 written; the expert's success rate over the attempted seeds is printed.
@@ -16,15 +19,16 @@ Layout (as robomimic's datasets, low-dim keys only):
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from affordflow.envs.experts import EXPERTS
+from affordflow.errors import ArgumentParser, UserError, run_cli
 from affordflow.registry import ENVS
 
 
@@ -92,15 +96,21 @@ def write_robomimic_hdf5(path: str | Path, episodes: list[dict[str, Any]], env_a
 def main(argv: list[str] | None = None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser = ArgumentParser(prog="python -m affordflow.envs.demos", description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", required=True, choices=sorted(EXPERTS))
     parser.add_argument("--episodes", type=int, required=True, help="episodes to attempt (seeds seed..seed+N-1)")
     parser.add_argument("--out", required=True, help="output .hdf5 file")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: per env)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     args = parser.parse_args(argv)
     if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    out = Path(args.out)
+    if out.suffix not in (".hdf5", ".h5"):
+        raise UserError(f"--out {out} must be an .hdf5 file (the robomimic layout)")
+    if out.exists() and not args.overwrite:
+        raise UserError(f"--out {out} exists; pass --overwrite to replace it or choose another path")
 
     env = ENVS.get(args.env)()
     kept, scores = [], []
@@ -126,5 +136,10 @@ def main(argv: list[str] | None = None) -> None:
     )
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command line: a user error is one line on stderr and exit code 2."""
+    return run_cli(main, argv, prog="affordflow.envs.demos")
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(entry())

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
-from affordflow.errors import UserError, run_cli
+from affordflow.errors import ArgumentParser, UserError, run_cli
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m affordflow.sim.adl", allow_abbrev=False,
+    parser = ArgumentParser(prog="python -m affordflow.sim.adl", allow_abbrev=False,
                                      description="ADL benchmark data tools")
-    commands = parser.add_subparsers(dest="command", required=True)
-    gen = commands.add_parser("generate", allow_abbrev=False, help="render a dataset of N scenes into DIR")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
+    gen = commands.add_parser("generate", help="render a dataset of N scenes into DIR")
     gen.add_argument("--scenes", type=int, required=True, help="number of scenes (each labels all 10 tasks)")
     gen.add_argument("--out", required=True, help="output directory (must be empty or absent)")
     gen.add_argument("--seed", type=int, default=0)
