@@ -1,7 +1,7 @@
 """What the heatmaps are worth: the paper's Table 3 on generated ADL at CPU scale, one command.
 
     python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu/version_0/checkpoints/last.ckpt \\
-        [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25]
+        [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
 saved next to its checkpoint, so no held-out scene was seen by either model), the
@@ -125,12 +125,16 @@ def validation_data(ckpt: Path, heatmap_source: str | None):
     return datamodule
 
 
-def trajectory_error(policy, datamodule, steps: int | None) -> float:
+def trajectory_error(policy, datamodule, steps: int | None, max_batches: int | None = None) -> float:
+    """Mean per-waypoint error over the held-out scenes (the first `max_batches` batches
+    of them when given: the loader is not shuffled, so every row sees the same items)."""
+    from itertools import islice
+
     from affordflow.metrics.trajectory import TrajectoryError
 
     metric = TrajectoryError(datamodule.trajectory_space)
     generator = torch.Generator().manual_seed(0)
-    for batch in datamodule.val_dataloader():
+    for batch in islice(datamodule.val_dataloader(), max_batches):
         metric.update(policy.predict_chunk(batch["obs"], num_steps=steps, generator=generator).cpu(), batch["action"])
     return float(metric.compute())
 
@@ -164,6 +168,8 @@ def main() -> None:
     parser.add_argument("--max_steps", type=int, default=1000, help="optimizer steps per policy (default: 1000)")
     parser.add_argument("--train_fraction", type=float, default=0.25,
                         help="fraction of the affordance model's training scenes the policies train on")
+    parser.add_argument("--eval_batches", type=int, default=None,
+                        help="evaluate on the first N held-out batches only (default: all held-out scenes)")
     parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
     args = parser.parse_args()
     start = time.perf_counter()
@@ -183,10 +189,12 @@ def main() -> None:
             ckpt = train(model, space, work_dir, overrides)
             datamodule = validation_data(ckpt, str(affordance) if heatmaps == "predicted" else None)
             policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
-            error = trajectory_error(policy, datamodule, steps)
+            error = trajectory_error(policy, datamodule, steps, args.eval_batches)
             if space == "2d":
                 row.update(error_2d_px=error, error_2d_px_224=error * PAPER_IMAGE_SIZE / datamodule.image_size,
-                           image_size=datamodule.image_size, n_val=len(datamodule.val_set))
+                           image_size=datamodule.image_size,
+                           n_eval=len(datamodule.val_set) if args.eval_batches is None
+                           else min(len(datamodule.val_set), args.eval_batches * datamodule.batch_size))
             else:
                 row["error_3d_cm"] = error
         print(json.dumps(row), flush=True)
