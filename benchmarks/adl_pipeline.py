@@ -1,6 +1,6 @@
 """What the heatmaps are worth: the paper's Table 3 on generated ADL at CPU scale, one command.
 
-    python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu/version_0/checkpoints/last.ckpt \\
+    python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu_pt_deep/version_0/checkpoints/last.ckpt \\
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
