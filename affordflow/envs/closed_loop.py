@@ -1,11 +1,38 @@
 """The closed-loop engine: run a policy in a simulator for N episodes and score it.
 
-`evaluate_policy` runs `n_episodes` episodes on the fixed seeds `seed, seed + 1, ...` in
-a gymnasium SyncVectorEnv of `MultiStepWrapper(ENVS.build(env_name, env_kwargs))`. The
-vector env runs with autoreset disabled and works as a queue: when a sub-env finishes
-its episode, it is reset onto the next pending seed, so results do not depend on how
-many envs run side by side. Sub-envs with no episode left are reset once more only so
-that the vector env may keep stepping; their results are discarded.
+`evaluate_policy` runs `n_episodes` episodes on the fixed seeds `seed, seed + 1, ...`,
+each in a `MultiStepWrapper(ENVS.build(env_name, env_kwargs))`, `n_envs` of them side by
+side, the policy called once per step for all of them as one batch.
+
+Queue semantics. The sub-envs work as a queue: episode i runs on seed `seed + i`; a
+sub-env that finishes its episode is reset onto the next pending episode, and a sub-env
+with no episode left is idle (neither stepped nor given to the policy). Each episode's
+policy noise comes from its own generator, seeded from (`noise_seed`, the episode's
+seed), passed to `predict_action(obs, generator=[one per row])` when the policy takes a
+`generator` argument. So an episode's result depends on its seed alone, not on how many
+sub-envs run side by side, which sub-env runs it, or which engine steps it. (Exactly so
+where the policy's numerics do not depend on the batch size: the bf16 inference copy's
+are batch-invariant bit for bit; fp32 oneDNN/MKL kernels differ across batch sizes in the
+last bits, ~1e-6, which a long contact-rich episode may amplify. A policy whose
+`predict_action` takes no `generator` draws from torch's global RNG, seeded with
+`noise_seed` once per evaluation; its results then depend on the batch composition.)
+
+Engines (`vector_env`):
+- "sync": the sub-envs live in this process and are stepped one after the other.
+- "async": each sub-env lives in its own worker process (as gymnasium's AsyncVectorEnv,
+  which this does not use: its workers shut down on the first env exception, and it
+  steps every sub-env, idle or not). The sub-envs are split into two fixed halves; while
+  one half steps its action chunks in the workers, the policy computes the other half's
+  next actions, so env stepping overlaps with the policy and spreads over the cores.
+  With a single sub-env it has nothing to overlap and only moves the env to a worker.
+  Workers are forked where the platform can (cheap start), spawned elsewhere.
+
+Failures. An exception raised by the env's `reset` or `step` (a simulator crash) ends
+that episode as a failed one: score 0, not a success, and an `"error"` field with the
+exception's type and message; the sub-env is rebuilt for its next episode and the
+evaluation goes on (`n_errors` counts them). Exceptions raised by the policy
+(`predict_action`: a shape or key error, a config bug) and by building an env (bad
+`env_kwargs`) propagate unchanged.
 
 Both the training-time `RolloutCallback` (callbacks/rollout.py) and the
 `python -m affordflow.evaluate` CLI call it, so their numbers are comparable.
@@ -13,10 +40,12 @@ Both the training-time `RolloutCallback` (callbacks/rollout.py) and the
 
 from __future__ import annotations
 
-from contextlib import closing
+import inspect
+import multiprocessing as mp
+import time
+import traceback
 from typing import Any, Callable
 
-import gymnasium as gym
 import numpy as np
 import torch
 
@@ -24,17 +53,222 @@ from affordflow.envs.multistep import MultiStepWrapper
 from affordflow.metrics.coverage import aggregate
 from affordflow.registry import ENVS
 
+VECTOR_ENVS = ("sync", "async")
 
-def _as_numpy_actions(actions: Any, n_envs: int) -> np.ndarray:
+
+def _as_numpy_actions(actions: Any, n_rows: int) -> np.ndarray:
     if isinstance(actions, torch.Tensor):
         actions = actions.detach().float().cpu().numpy()
     actions = np.asarray(actions)
-    if actions.ndim != 3 or actions.shape[0] != n_envs:
+    if actions.ndim != 3 or actions.shape[0] != n_rows:
         raise ValueError(
-            f"predict_action must return actions of shape (B={n_envs}, n_action_steps, action_dim), "
+            f"predict_action must return actions of shape (B={n_rows}, n_action_steps, action_dim), "
             f"got {actions.shape}"
         )
     return actions
+
+
+def _error_text(error: BaseException) -> str:
+    return f"{type(error).__name__}: {error}"
+
+
+def _takes_generator(policy: Any) -> bool:
+    try:
+        params = inspect.signature(policy.predict_action).parameters
+    except (TypeError, ValueError):
+        return False
+    return "generator" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
+def episode_generator(noise_seed: int, episode_seed: int) -> torch.Generator:
+    """The policy-noise generator of the episode on `episode_seed` (CPU)."""
+    state = np.random.SeedSequence([noise_seed % 2**63, episode_seed % 2**63]).generate_state(2, np.uint32)
+    return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+class _EnvFactory:
+    """Builds one wrapped sub-env; a plain picklable object (no policy inside)."""
+
+    def __init__(self, env_name: str, env_kwargs: dict, n_obs_steps: int, n_action_steps: int, max_episode_steps: int):
+        self.env_name, self.env_kwargs = env_name, env_kwargs
+        self.n_obs_steps, self.n_action_steps, self.max_episode_steps = n_obs_steps, n_action_steps, max_episode_steps
+
+    def __call__(self) -> MultiStepWrapper:
+        return MultiStepWrapper(
+            ENVS.build(self.env_name, self.env_kwargs),
+            n_obs_steps=self.n_obs_steps,
+            n_action_steps=self.n_action_steps,
+            max_episode_steps=self.max_episode_steps,
+        )
+
+
+def _close_quietly(env: Any) -> None:
+    try:
+        env.close()
+    except Exception:
+        pass
+
+
+class _Episodes:
+    """What one sub-env does on a command: reset onto a seed, or step a chunk.
+
+    Returns ("ok", payload) or ("crash", error text); a crash closes the env, and the next
+    reset builds a new one (a build failure raises: it is a config error, not a crash).
+    Shared by the in-process engine and the workers.
+    """
+
+    def __init__(self, factory: _EnvFactory):
+        self.factory = factory
+        self.env: MultiStepWrapper | None = factory()
+
+    def reset(self, seed: int, record_frames: bool):
+        if self.env is None:
+            self.env = self.factory()
+        try:
+            self.env.record_frames = record_frames
+            obs, _ = self.env.reset(seed=seed)
+            return "ok", obs
+        except Exception as error:
+            return self._crash(error)
+
+    def step(self, actions: np.ndarray):
+        try:
+            obs, _, terminated, truncated, info = self.env.step(actions)
+            done = bool(terminated or truncated)
+            summary = {
+                "max_score": float(info["max_score"]),
+                "final_score": float(info["score"]),
+                "success": bool(info["success"]),
+                "steps": int(info["steps"]),
+            }
+            frames = list(self.env.frames) if done and self.env.record_frames else None
+            return "ok", (obs, done, summary, frames)
+        except Exception as error:
+            return self._crash(error)
+
+    def _crash(self, error: BaseException):
+        text = _error_text(error)
+        if self.env is not None:
+            _close_quietly(self.env)
+            self.env = None
+        return "crash", text
+
+    def close(self) -> None:
+        if self.env is not None:
+            _close_quietly(self.env)
+            self.env = None
+
+
+def _worker(conn, factory: _EnvFactory) -> None:
+    """Worker process of the async engine: one sub-env, commands from `conn`."""
+    try:
+        episodes = _Episodes(factory)
+    except BaseException as error:  # reported to the parent, which raises it
+        conn.send(("build_error", _error_text(error) + "\n" + traceback.format_exc()))
+        conn.close()
+        return
+    conn.send(("ready", None))
+    try:
+        while True:
+            command, argument = conn.recv()
+            if command == "reset":
+                try:
+                    conn.send(episodes.reset(*argument))
+                except BaseException as error:
+                    conn.send(("build_error", _error_text(error) + "\n" + traceback.format_exc()))
+            elif command == "step":
+                conn.send(episodes.step(argument))
+            elif command == "close":
+                break
+    except (EOFError, KeyboardInterrupt, BrokenPipeError):
+        pass
+    finally:
+        episodes.close()
+        conn.close()
+
+
+class _InProcess:
+    """Sub-env slots in this process (vector_env="sync")."""
+
+    def __init__(self, factory: _EnvFactory, n: int):
+        self.slots: list[_Episodes] = []
+        try:
+            for _ in range(n):
+                self.slots.append(_Episodes(factory))
+        except BaseException:
+            self.close()
+            raise
+        self._pending: dict[int, tuple] = {}
+
+    def send_reset(self, i: int, seed: int, record_frames: bool) -> None:
+        self._pending[i] = self.slots[i].reset(seed, record_frames)
+
+    def send_step(self, i: int, actions: np.ndarray) -> None:
+        self._pending[i] = self.slots[i].step(actions)
+
+    def receive(self, i: int) -> tuple:
+        return self._pending.pop(i)
+
+    def close(self) -> None:
+        for slot in self.slots:
+            slot.close()
+
+
+class _Workers:
+    """One worker process per sub-env slot (vector_env="async")."""
+
+    def __init__(self, factory: _EnvFactory, n: int):
+        methods = mp.get_all_start_methods()
+        context = mp.get_context("fork" if "fork" in methods else "spawn")
+        self.conns, self.processes = [], []
+        try:
+            for _ in range(n):
+                parent, child = context.Pipe()
+                process = context.Process(target=_worker, args=(child, factory), daemon=True)
+                process.start()
+                child.close()
+                self.conns.append(parent)
+                self.processes.append(process)
+            for i in range(n):
+                self._check(self._recv(i))
+        except BaseException:
+            self.close()
+            raise
+
+    def _recv(self, i: int) -> tuple:
+        try:
+            return self.conns[i].recv()
+        except EOFError:
+            raise RuntimeError(f"rollout worker {i} died (exit code {self.processes[i].exitcode})") from None
+
+    @staticmethod
+    def _check(message: tuple) -> tuple:
+        if message[0] == "build_error":
+            raise RuntimeError(f"building the env in a rollout worker failed: {message[1]}")
+        return message
+
+    def send_reset(self, i: int, seed: int, record_frames: bool) -> None:
+        self.conns[i].send(("reset", (seed, record_frames)))
+
+    def send_step(self, i: int, actions: np.ndarray) -> None:
+        self.conns[i].send(("step", actions))
+
+    def receive(self, i: int) -> tuple:
+        return self._check(self._recv(i))
+
+    def close(self) -> None:
+        for conn in self.conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for process in self.processes:
+            process.join(timeout=5)
+            if process.is_alive():
+                process.terminate()
+                process.join(timeout=1)
+        for conn in self.conns:
+            conn.close()
 
 
 def evaluate_policy(
@@ -47,90 +281,152 @@ def evaluate_policy(
     max_episode_steps: int = 300,
     n_videos: int = 0,
     on_episode_end: Callable[[int, int, dict[str, Any]], None] | None = None,
+    vector_env: str = "sync",
+    noise_seed: int | None = None,
 ) -> dict[str, Any]:
     """Run `n_episodes` closed-loop episodes of `policy` and return their metrics.
 
     `policy` needs `n_obs_steps`, `n_action_steps` and `predict_action(obs) -> (B, Ta, Da)`
-    (obs: dict of numpy arrays `(B, n_obs_steps, ...)`); put it in eval mode before calling.
+    (obs: dict of numpy arrays `(B, n_obs_steps, ...)`; optionally a `generator` argument
+    taking one torch.Generator per row); put it in eval mode before calling.
+    `vector_env`: "sync" or "async" (see the module docstring). `noise_seed` seeds the
+    policy noise (default: `seed`); the same `seed` with another `noise_seed` replays the
+    same initial conditions with other policy noise.
     Returns the aggregate metrics (`mean_max_score`, `mean_final_score`, `success_rate`,
-    `n_episodes`), `"episodes"`: one dict per episode (seed, max_score, final_score,
-    success, steps), and `"videos"`: rendered frames of the first `n_videos` episodes.
+    `n_episodes`, `n_errors`), `"episodes"`: one dict per episode (episode, seed, max_score,
+    final_score, success, steps, and `error` for a crashed one), `"videos"`: rendered frames
+    of the first `n_videos` episodes, and `"timing"`: seconds spent in the policy
+    (`predict_action`), waiting for the envs (`env`: stepping and resets; in the async engine
+    only the time the main process is blocked on them), building the policy's batch
+    (`obs`), and in all (`total`, from the first reset on), plus `env_steps` (simulator steps).
     `on_episode_end(n_done, n_episodes, episode)` is called as each episode finishes.
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    if vector_env not in VECTOR_ENVS:
+        raise ValueError(f"vector_env must be one of {VECTOR_ENVS}, got {vector_env!r}")
     env_kwargs = dict(env_kwargs or {})
     ENVS.get(env_name)  # unknown name: error listing the valid ones, before any env is built
     n_envs = min(n_envs, n_episodes)
+    noise_seed = seed if noise_seed is None else noise_seed
+    per_row_noise = _takes_generator(policy)
+    factory = _EnvFactory(env_name, env_kwargs, int(policy.n_obs_steps), int(policy.n_action_steps), max_episode_steps)
 
-    def make_env() -> gym.Env:
-        return MultiStepWrapper(
-            ENVS.build(env_name, env_kwargs),
-            n_obs_steps=policy.n_obs_steps,
-            n_action_steps=policy.n_action_steps,
-            max_episode_steps=max_episode_steps,
-        )
-
-    envs = gym.vector.SyncVectorEnv(
-        [make_env] * n_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
-    )
     episodes: list[dict[str, Any] | None] = [None] * n_episodes
     videos: list[list[np.ndarray] | None] = [None] * min(n_videos, n_episodes)
+    timing = {"policy": 0.0, "env": 0.0, "obs": 0.0, "total": 0.0, "env_steps": 0}
     running = [-1] * n_envs  # episode index run by each sub-env; -1: idle
+    obs: list[dict[str, np.ndarray] | None] = [None] * n_envs
+    steps = [0] * n_envs  # env steps of each running episode so far
+    generators: list[torch.Generator | None] = [None] * n_envs
     next_episode = 0
     n_done = 0
 
-    def assign(env_index: int) -> int | None:
-        """Point sub-env `env_index` at the next pending episode; returns its seed (None: idle)."""
-        nonlocal next_episode
-        sub_env = envs.envs[env_index]
-        if next_episode < n_episodes:
-            running[env_index] = next_episode
-            sub_env.record_frames = next_episode < len(videos)
-            next_episode += 1
-            return seed + running[env_index]
-        running[env_index] = -1
-        sub_env.record_frames = False
-        return None
+    def finish(i: int, result: dict[str, Any]) -> None:
+        nonlocal n_done
+        index = running[i]
+        episode = {"episode": index, "seed": seed + index, **result}
+        episodes[index] = episode
+        running[i] = -1
+        n_done += 1
+        if on_episode_end is not None:
+            on_episode_end(n_done, n_episodes, episode)
 
-    # the policy's own sampling noise is seeded too, so an evaluation is repeatable;
-    # fork_rng leaves the training run's random state untouched
-    with torch.random.fork_rng(), closing(envs):
-        torch.manual_seed(seed)
-        obs, _ = envs.reset(seed=[assign(i) for i in range(n_envs)])
-        while n_done < n_episodes:
-            actions = _as_numpy_actions(policy.predict_action(obs), n_envs)
-            obs, _, terminated, truncated, info = envs.step(actions)
-            finished = np.logical_or(terminated, truncated)
-            for i in np.flatnonzero(finished):
-                episode_index = running[i]
-                if episode_index < 0:
-                    continue  # idle sub-env
-                episode = {
-                    "episode": episode_index,
-                    "seed": seed + episode_index,
-                    "max_score": float(info["max_score"][i]),
-                    "final_score": float(info["score"][i]),
-                    "success": bool(info["success"][i]),
-                    "steps": int(info["steps"][i]),
-                }
-                episodes[episode_index] = episode
-                if episode_index < len(videos):
-                    videos[episode_index] = list(envs.envs[i].frames)
-                n_done += 1
-                if on_episode_end is not None:
-                    on_episode_end(n_done, n_episodes, episode)
-            if finished.any() and n_done < n_episodes:
-                seeds = [assign(i) if finished[i] else None for i in range(n_envs)]
-                obs, _ = envs.reset(seed=seeds, options={"reset_mask": finished})
+    def crashed(i: int, error: str) -> None:
+        finish(i, {"max_score": 0.0, "final_score": 0.0, "success": False, "steps": steps[i], "error": error})
+
+    def start_next(engine, i: int) -> None:
+        """Reset sub-env `i` onto the next pending episode (waiting for it), or leave it idle."""
+        nonlocal next_episode
+        while next_episode < n_episodes:
+            index = next_episode
+            next_episode += 1
+            running[i], steps[i] = index, 0
+            generators[i] = episode_generator(noise_seed, seed + index) if per_row_noise else None
+            t = time.perf_counter()
+            engine.send_reset(i, seed + index, index < len(videos))
+            status, payload = engine.receive(i)
+            timing["env"] += time.perf_counter() - t
+            if status == "ok":
+                obs[i] = payload
+                return
+            crashed(i, payload)  # the reset itself crashed: next episode on a rebuilt env
+        obs[i] = None
+
+    def act(engine, rows: list[int]) -> None:
+        """The policy's actions for the sub-envs `rows`, sent to them as step commands."""
+        t0 = time.perf_counter()
+        batch = {key: np.stack([obs[i][key] for i in rows]) for key in obs[rows[0]]}
+        t1 = time.perf_counter()
+        if per_row_noise:
+            actions = policy.predict_action(batch, generator=[generators[i] for i in rows])
+        else:
+            actions = policy.predict_action(batch)
+        actions = _as_numpy_actions(actions, len(rows))
+        t2 = time.perf_counter()
+        for row, i in enumerate(rows):
+            engine.send_step(i, actions[row])
+        timing["obs"] += t1 - t0
+        timing["policy"] += t2 - t1
+        timing["env"] += time.perf_counter() - t2
+
+    def collect(engine, rows: list[int]) -> None:
+        """Wait for the step results of `rows`; finished episodes make room for the next."""
+        for i in rows:
+            t = time.perf_counter()
+            status, payload = engine.receive(i)
+            timing["env"] += time.perf_counter() - t
+            if status == "crash":
+                crashed(i, payload)
+            else:
+                obs[i], done, summary, frames = payload
+                timing["env_steps"] += summary["steps"] - steps[i]
+                steps[i] = summary["steps"]
+                if done:
+                    if frames is not None:
+                        videos[running[i]] = frames
+                    finish(i, summary)
+            if running[i] < 0:
+                start_next(engine, i)
+
+    engine = (_InProcess if vector_env == "sync" else _Workers)(factory, n_envs)
+    # fork_rng: the policy's noise is seeded (per episode, or globally for a policy without
+    # a generator argument) and the caller's (training run's) random state stays untouched
+    with torch.random.fork_rng():
+        torch.manual_seed(noise_seed)
+        try:
+            start = time.perf_counter()
+            for i in range(n_envs):
+                start_next(engine, i)
+            # sync: one group, all sub-envs in one batch. async: two fixed halves, one
+            # stepping in the workers while the policy computes for the other.
+            groups = [list(range(n_envs))]
+            if vector_env == "async" and n_envs > 1:
+                groups = [list(range(0, n_envs, 2)), list(range(1, n_envs, 2))]
+            in_flight: list[list[int]] = [[] for _ in groups]
+            while n_done < n_episodes:
+                for g, group in enumerate(groups):
+                    collect(engine, in_flight[g])
+                    rows = [i for i in group if running[i] >= 0]
+                    in_flight[g] = rows
+                    if rows:
+                        act(engine, rows)
+            for rows in in_flight:  # nothing should be left; drain to keep the pipes clean
+                for i in rows:
+                    engine.receive(i)
+            timing["total"] = time.perf_counter() - start
+        finally:
+            engine.close()
 
     metrics: dict[str, Any] = aggregate(
         [e["max_score"] for e in episodes],
         [e["final_score"] for e in episodes],
         [e["success"] for e in episodes],
     )
+    metrics["n_errors"] = float(sum("error" in e for e in episodes))
     metrics["episodes"] = episodes
     metrics["videos"] = videos
+    metrics["timing"] = timing
     return metrics

@@ -50,7 +50,8 @@ class Sampler(nn.Module):
         """Draw normalized action chunks of `shape` (B, T, D) given `cond` (B, C).
 
         `num_steps` overrides `num_inference_steps` for this call (None keeps it);
-        `generator` seeds the noise and may live on another device than `cond`.
+        `generator` seeds the noise and may live on another device than `cond`; a list of
+        generators gives one per row of the batch (see `randn`).
         """
         raise NotImplementedError
 
@@ -70,11 +71,20 @@ def check_steps(num_steps: int, name: str) -> int:
     return num_steps
 
 
-def randn(shape: tuple[int, ...], like: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+def randn(shape: tuple[int, ...], like: torch.Tensor, generator) -> torch.Tensor:
     """Standard normal noise on `like`'s device and dtype. The draw is made on the
-    generator's own device, so a CPU generator seeds a CUDA policy the same way."""
+    generator's own device, so a CPU generator seeds a CUDA policy the same way.
+
+    `generator` may also be a list of generators, one per row of the batch (as diffusers'
+    `randn_tensor` takes them): row i is then drawn from generator i alone, so a row's
+    noise does not depend on the other rows (the closed-loop engine's per-episode noise)."""
     if generator is None:
         return torch.randn(shape, device=like.device, dtype=like.dtype)
+    if isinstance(generator, (list, tuple)):
+        if len(generator) != shape[0]:
+            raise ValueError(f"got {len(generator)} generators for a batch of {shape[0]}; pass one per row")
+        rows = [torch.randn((1, *shape[1:]), device=g.device, dtype=torch.float32, generator=g) for g in generator]
+        return torch.cat([row.to(like.device) for row in rows]).to(like.dtype)
     noise = torch.randn(shape, device=generator.device, dtype=torch.float32, generator=generator)
     return noise.to(device=like.device, dtype=like.dtype)
 
