@@ -25,7 +25,13 @@ Engines (`vector_env`):
   one half steps its action chunks in the workers, the policy computes the other half's
   next actions, so env stepping overlaps with the policy and spreads over the cores.
   With a single sub-env it has nothing to overlap and only moves the env to a worker.
-  Workers are forked where the platform can (cheap start), spawned elsewhere.
+  Workers are forked where the platform can (cheap start), spawned elsewhere. The
+  workers compete with the policy's intra-op threads for the cores, and OpenMP threads
+  that wait on a descheduled peer are very slow (on the project's 2-core machine with other
+  processes busy, a 2-thread call of the Push-T policy took 5-25x its 1-thread time), so while the async engine runs, the
+  policy gets `policy_threads` threads: by default the cores (torch's thread count) left
+  once one half of the workers is busy, at least 1, at most torch's current count; torch's
+  thread count is restored afterwards.
 
 Failures. An exception raised by the env's `reset` or `step` (a simulator crash) ends
 that episode as a failed one: score 0, not a success, and an `"error"` field with the
@@ -283,6 +289,7 @@ def evaluate_policy(
     on_episode_end: Callable[[int, int, dict[str, Any]], None] | None = None,
     vector_env: str = "sync",
     noise_seed: int | None = None,
+    policy_threads: int | None = None,
 ) -> dict[str, Any]:
     """Run `n_episodes` closed-loop episodes of `policy` and return their metrics.
 
@@ -291,7 +298,9 @@ def evaluate_policy(
     taking one torch.Generator per row); put it in eval mode before calling.
     `vector_env`: "sync" or "async" (see the module docstring). `noise_seed` seeds the
     policy noise (default: `seed`); the same `seed` with another `noise_seed` replays the
-    same initial conditions with other policy noise.
+    same initial conditions with other policy noise. `policy_threads`: torch's intra-op
+    threads while the engine runs (default: unchanged for sync; for async, see the module
+    docstring).
     Returns the aggregate metrics (`mean_max_score`, `mean_final_score`, `success_rate`,
     `n_episodes`, `n_errors`), `"episodes"`: one dict per episode (episode, seed, max_score,
     final_score, success, steps, and `error` for a crashed one), `"videos"`: rendered frames
@@ -391,7 +400,14 @@ def evaluate_policy(
             if running[i] < 0:
                 start_next(engine, i)
 
+    threads = torch.get_num_threads()
+    if policy_threads is None and vector_env == "async":
+        policy_threads = max(1, threads - (n_envs + 1) // 2)  # one group stepping: ceil(n/2) workers
+    if policy_threads is not None and policy_threads < 1:
+        raise ValueError(f"policy_threads must be >= 1, got {policy_threads}")
     engine = (_InProcess if vector_env == "sync" else _Workers)(factory, n_envs)
+    if policy_threads is not None:
+        torch.set_num_threads(policy_threads)
     # fork_rng: the policy's noise is seeded (per episode, or globally for a policy without
     # a generator argument) and the caller's (training run's) random state stays untouched
     with torch.random.fork_rng():
@@ -419,6 +435,7 @@ def evaluate_policy(
             timing["total"] = time.perf_counter() - start
         finally:
             engine.close()
+            torch.set_num_threads(threads)
 
     metrics: dict[str, Any] = aggregate(
         [e["max_score"] for e in episodes],
