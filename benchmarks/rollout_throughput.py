@@ -16,13 +16,15 @@ worst case; a trained policy ends successful episodes early.
    "before" is main's engine before this change, put back here (`before_evaluate`:
    gymnasium's SyncVectorEnv with autoreset off, all sub-envs stepped and batched, idle
    ones included, the policy noise drawn from the global RNG). "sync" and "async" are
-   `evaluate_policy(vector_env=...)`. Columns: wall time, env-steps/s, speed against
+   `evaluate_policy(vector_env=...)`, "overlap" adds `overlap=True` (two halves pipelined),
+   "1 thread" `policy_threads=1`. Columns: wall time, env-steps/s, speed against
    "before" with 1 env, and the split of the wall time: the policy (`predict_action`),
    the envs (stepping and resets; for async only the time the main process waits for the
    workers), observation handling (batching observations for the policy; inside the
    vector env's step for "before", so counted as env there) and the rest (python loop).
-2. Policy: `predict_action` ms per call against batch size, in the default inference
-   precision (bf16 copy on AMX CPUs, see docs/performance.md) and fp32.
+2. Policy: `predict_action` ms per call against batch size, fp32 with torch's default
+   intra-op threads and with 1 thread (and the bf16 copy, on CPUs with AMX where it is
+   the default; see docs/performance.md).
 
 Variants alternate within each round; tables show medians over rounds.
 """
@@ -124,22 +126,23 @@ def before_evaluate(policy, n_episodes: int, seed: int, n_envs: int, max_episode
     return result
 
 
-ROLLOUT_VARIANTS = [  # (name, engine, n_envs, policy threads: None = torch's default / the engine's choice)
-    ("before, 1 env", "before", 1, None),
-    ("before, 10 envs", "before", 10, None),
-    ("sync, 1 env", "sync", 1, None),
-    ("sync, 10 envs", "sync", 10, None),
-    ("sync, 10 envs, 1 thread", "sync", 10, 1),
-    ("async, 10 envs", "async", 10, None),
+ROLLOUT_VARIANTS = [  # (name, engine, n_envs, evaluate_policy options)
+    ("before, 1 env", "before", 1, {}),
+    ("before, 10 envs", "before", 10, {}),
+    ("sync, 1 env", "sync", 1, {}),
+    ("sync, 10 envs", "sync", 10, {}),
+    ("sync, 10 envs, 1 thread", "sync", 10, {"policy_threads": 1}),
+    ("async, 10 envs", "async", 10, {}),
+    ("async, 10 envs, overlap", "async", 10, {"overlap": True}),
 ]
 
 
-def rollout_once(policy, engine: str, n_envs: int, args, threads: int | None = None) -> dict:
+def rollout_once(policy, engine: str, n_envs: int, args, options: dict | None = None) -> dict:
     kwargs = dict(n_episodes=args.episodes, seed=args.seed, n_envs=n_envs, max_episode_steps=args.max_steps)
     with torch.no_grad():
         if engine == "before":
             return before_evaluate(policy, **kwargs)
-        return evaluate_policy(policy, "pusht", ENV_KWARGS, vector_env=engine, policy_threads=threads, **kwargs)
+        return evaluate_policy(policy, "pusht", ENV_KWARGS, vector_env=engine, **(options or {}), **kwargs)
 
 
 def bench_rollouts(policy, args) -> None:
@@ -147,8 +150,8 @@ def bench_rollouts(policy, args) -> None:
     runs: dict[str, list[dict]] = {name: [] for name, _, _, _ in variants}
     rollout_once(policy, "sync", 2, argparse.Namespace(**{**vars(args), "episodes": 2, "max_steps": 16}))  # warm-up
     for r in range(args.rounds):
-        for name, engine, n_envs, threads in variants:
-            result = rollout_once(policy, engine, n_envs, args, threads)
+        for name, engine, n_envs, options in variants:
+            result = rollout_once(policy, engine, n_envs, args, options)
             t = result["timing"]
             runs[name].append(t | {"score": result["mean_max_score"]})
             print(f"  round {r}: {name}: {t['total']:.1f} s, policy {t['policy']:.1f} s, env {t['env']:.1f} s, "
@@ -173,31 +176,42 @@ def bench_rollouts(policy, args) -> None:
 
 
 def bench_policy(policy, args) -> None:
+    """predict_action ms against batch size and intra-op threads (and bf16 where AMX makes
+    it the default)."""
     batches = [1, 2, 5, 10]
-    precisions = ["auto", "fp32"]
-    times = {(p, b): [] for p in precisions for b in batches}
+    threads = torch.get_num_threads()
+    auto_is_bf16 = policy._inference_model() is not policy._eval_model()
+    columns = [("fp32", n) for n in sorted({threads, 1}, reverse=True)]
+    if auto_is_bf16:
+        columns += [("auto", n) for n in sorted({threads, 1}, reverse=True)]
+    times = {(c, b): [] for c in columns for b in batches}
     rng = np.random.default_rng(0)
     default = policy.inference_precision
-    for _ in range(args.rounds):
-        for precision in precisions:
-            policy.inference_precision = precision
-            for batch in batches:
-                obs = {"keypoint": rng.uniform(0, 512, (batch, 2, 18)).astype(np.float32),
-                       "agent_pos": rng.uniform(0, 512, (batch, 2, 2)).astype(np.float32)}
-                policy.predict_action(obs)
-                start = time.perf_counter()
-                for _ in range(args.calls):
+    try:
+        for _ in range(args.rounds):
+            for precision, n_threads in columns:
+                policy.inference_precision = precision
+                torch.set_num_threads(n_threads)
+                for batch in batches:
+                    obs = {"keypoint": rng.uniform(0, 512, (batch, 2, 18)).astype(np.float32),
+                           "agent_pos": rng.uniform(0, 512, (batch, 2, 2)).astype(np.float32)}
                     policy.predict_action(obs)
-                times[(precision, batch)].append((time.perf_counter() - start) / args.calls * 1000)
-    policy.inference_precision = default
+                    start = time.perf_counter()
+                    for _ in range(args.calls):
+                        policy.predict_action(obs)
+                    times[((precision, n_threads), batch)].append((time.perf_counter() - start) / args.calls * 1000)
+    finally:
+        policy.inference_precision = default
+        torch.set_num_threads(threads)
+    names = [f"{'bf16' if p == 'auto' else p}, {n} thr" for p, n in columns]
     print(f"\npredict_action, flow policy 4.6M, 16 Euler steps, ms per call (median of {args.rounds} rounds of "
-          f"{args.calls} calls); 'auto' = {'bf16' if policy._inference_model() is not policy._eval_model() else 'fp32'} here")
-    print(f"{'batch':>5} | " + " | ".join(f"{p:>8} ms | {p + ' ms/row':>13}" for p in precisions))
+          f"{args.calls} calls); the default inference precision here: {'bf16' if auto_is_bf16 else 'fp32'}")
+    print(f"{'batch':>5} | " + " | ".join(f"{name:>13} | {'ms/row':>6}" for name in names))
     for batch in batches:
         cells = []
-        for precision in precisions:
-            ms = statistics.median(times[(precision, batch)])
-            cells.append(f"{ms:11.1f} | {ms / batch:13.1f}")
+        for column in columns:
+            ms = statistics.median(times[(column, batch)])
+            cells.append(f"{ms:10.1f} ms | {ms / batch:6.1f}")
         print(f"{batch:>5} | " + " | ".join(cells))
 
 

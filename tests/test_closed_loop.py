@@ -68,9 +68,10 @@ def test_same_seeds_same_episodes_for_any_n_envs_and_engine(tiny_policy):
     reference, reference_actions = _run(tiny_policy)
     assert [e["seed"] for e in reference["episodes"]] == [7, 8, 9, 10, 11]
     assert len(reference_actions) == 5 and all(a.shape == (2, 8, 2) for a in reference_actions.values())
-    for n_envs, engine in [(3, "sync"), (1, "async"), (3, "async"), (4, "async")]:
-        result, actions = _run(tiny_policy, n_envs, engine)
-        key = f"{n_envs} envs, {engine}"
+    for n_envs, engine, overlap in [(3, "sync", False), (1, "async", False), (3, "async", False),
+                                    (3, "async", True), (4, "async", True)]:
+        result, actions = _run(tiny_policy, n_envs, engine, overlap=overlap)
+        key = f"{n_envs} envs, {engine}, overlap={overlap}"
         assert _per_episode(result) == _per_episode(reference), key
         assert actions.keys() == reference_actions.keys(), key
         # fp32 kernels may differ in the last bits across batch sizes (module docstring)
@@ -148,11 +149,11 @@ def crashy_env():
     ENVS._classes.pop(name)  # keep the registry (and the contract tests over it) clean
 
 
-@pytest.mark.parametrize("engine", ["sync", "async"])
-def test_simulator_crash_is_a_failed_episode(crashy_env, engine):
+@pytest.mark.parametrize("engine,overlap", [("sync", False), ("async", False), ("async", True)])
+def test_simulator_crash_is_a_failed_episode(crashy_env, engine, overlap):
     done = []
     result = evaluate_policy(ConstantPolicy(), crashy_env, n_episodes=6, seed=0, n_envs=2, max_episode_steps=6,
-                             vector_env=engine, on_episode_end=lambda n, total, e: done.append(e["episode"]))
+                             vector_env=engine, overlap=overlap, on_episode_end=lambda n, total, e: done.append(e["episode"]))
     episodes = result["episodes"]
     assert sorted(done) == list(range(6))
     assert "exploded at reset" in episodes[1]["error"] and episodes[1]["error"].startswith("RuntimeError")
@@ -165,18 +166,22 @@ def test_simulator_crash_is_a_failed_episode(crashy_env, engine):
     assert not mp.active_children()
 
 
-@pytest.mark.parametrize("engine", ["sync", "async"])
-def test_policy_errors_propagate(crashy_env, engine):
+@pytest.mark.parametrize("engine,overlap", [("sync", False), ("async", False), ("async", True)])
+def test_policy_errors_propagate(crashy_env, engine, overlap):
     with pytest.raises(KeyError, match="no such key"):
         evaluate_policy(ConstantPolicy(KeyError("no such key")), crashy_env, n_episodes=3, seed=0, n_envs=2,
-                        max_episode_steps=4, vector_env=engine)
+                        max_episode_steps=4, vector_env=engine, overlap=overlap)
     assert not mp.active_children()  # the workers were shut down
 
 
-def test_async_videos_and_bad_engine(tiny_policy):
+def test_async_videos_threads_and_bad_engine(tiny_policy):
+    threads = torch.get_num_threads()
     result = evaluate_policy(tiny_policy, "pusht", {"obs_type": "keypoint", "render_size": 96}, n_episodes=2,
-                             n_envs=2, max_episode_steps=8, n_videos=1, vector_env="async")
+                             n_envs=2, max_episode_steps=8, n_videos=1, vector_env="async", overlap=True)
     assert len(result["videos"]) == 1 and len(result["videos"][0]) == 9  # reset frame + 8 steps
     assert result["videos"][0][0].shape == (96, 96, 3)
+    assert torch.get_num_threads() == threads  # the engine's policy_threads are undone
     with pytest.raises(ValueError, match="vector_env must be one of"):
         evaluate_policy(tiny_policy, "pusht", n_episodes=1, vector_env="threads")
+    with pytest.raises(ValueError, match="overlap=True needs"):
+        evaluate_policy(tiny_policy, "pusht", n_episodes=1, overlap=True)

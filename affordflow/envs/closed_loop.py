@@ -21,17 +21,19 @@ Engines (`vector_env`):
 - "sync": the sub-envs live in this process and are stepped one after the other.
 - "async": each sub-env lives in its own worker process (as gymnasium's AsyncVectorEnv,
   which this does not use: its workers shut down on the first env exception, and it
-  steps every sub-env, idle or not). The sub-envs are split into two fixed halves; while
-  one half steps its action chunks in the workers, the policy computes the other half's
-  next actions, so env stepping overlaps with the policy and spreads over the cores.
-  With a single sub-env it has nothing to overlap and only moves the env to a worker.
-  Workers are forked where the platform can (cheap start), spawned elsewhere. The
-  workers compete with the policy's intra-op threads for the cores, and OpenMP threads
-  that wait on a descheduled peer are very slow (on the project's 2-core machine with other
-  processes busy, a 2-thread call of the Push-T policy took 5-25x its 1-thread time), so while the async engine runs, the
-  policy gets `policy_threads` threads: by default the cores (torch's thread count) left
-  once one half of the workers is busy, at least 1, at most torch's current count; torch's
-  thread count is restored afterwards.
+  steps every sub-env, idle or not). All sub-envs step their action chunks at once,
+  spread over the cores, while the main process waits; then the policy runs on the
+  whole batch. Workers are forked where the platform can (cheap start), spawned elsewhere.
+- "async" with `overlap=True`: the sub-envs are split into two fixed halves; while one
+  half steps in the workers, the policy computes the other half's next actions, so env
+  stepping overlaps with the policy. The price is two policy calls of half the batch
+  instead of one: it pays where env stepping costs more than that difference
+  (docs/performance.md measures both on Push-T: there it does not). The workers
+  compete with the policy's intra-op threads for the cores, and OpenMP threads that wait
+  on a descheduled peer are very slow (on the project's 2-core machine with other
+  processes busy, a 2-thread call of the Push-T policy took 5-25x its 1-thread time), so
+  while it runs the policy gets `policy_threads` threads: by default torch's thread count
+  less the workers of one half, at least 1; torch's count is restored afterwards.
 
 Failures. An exception raised by the env's `reset` or `step` (a simulator crash) ends
 that episode as a failed one: score 0, not a success, and an `"error"` field with the
@@ -289,6 +291,7 @@ def evaluate_policy(
     on_episode_end: Callable[[int, int, dict[str, Any]], None] | None = None,
     vector_env: str = "sync",
     noise_seed: int | None = None,
+    overlap: bool = False,
     policy_threads: int | None = None,
 ) -> dict[str, Any]:
     """Run `n_episodes` closed-loop episodes of `policy` and return their metrics.
@@ -296,7 +299,8 @@ def evaluate_policy(
     `policy` needs `n_obs_steps`, `n_action_steps` and `predict_action(obs) -> (B, Ta, Da)`
     (obs: dict of numpy arrays `(B, n_obs_steps, ...)`; optionally a `generator` argument
     taking one torch.Generator per row); put it in eval mode before calling.
-    `vector_env`: "sync" or "async" (see the module docstring). `noise_seed` seeds the
+    `vector_env`: "sync" or "async"; `overlap`: with "async", pipeline two halves of the
+    sub-envs (see the module docstring). `noise_seed` seeds the
     policy noise (default: `seed`); the same `seed` with another `noise_seed` replays the
     same initial conditions with other policy noise. `policy_threads`: torch's intra-op
     threads while the engine runs (default: unchanged for sync; for async, see the module
@@ -316,6 +320,8 @@ def evaluate_policy(
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
     if vector_env not in VECTOR_ENVS:
         raise ValueError(f"vector_env must be one of {VECTOR_ENVS}, got {vector_env!r}")
+    if overlap and vector_env != "async":
+        raise ValueError("overlap=True needs vector_env='async' (the envs must step in worker processes)")
     env_kwargs = dict(env_kwargs or {})
     ENVS.get(env_name)  # unknown name: error listing the valid ones, before any env is built
     n_envs = min(n_envs, n_episodes)
@@ -401,7 +407,8 @@ def evaluate_policy(
                 start_next(engine, i)
 
     threads = torch.get_num_threads()
-    if policy_threads is None and vector_env == "async":
+    overlap = overlap and n_envs > 1
+    if policy_threads is None and overlap:
         policy_threads = max(1, threads - (n_envs + 1) // 2)  # one group stepping: ceil(n/2) workers
     if policy_threads is not None and policy_threads < 1:
         raise ValueError(f"policy_threads must be >= 1, got {policy_threads}")
@@ -416,10 +423,10 @@ def evaluate_policy(
             start = time.perf_counter()
             for i in range(n_envs):
                 start_next(engine, i)
-            # sync: one group, all sub-envs in one batch. async: two fixed halves, one
+            # one group: all sub-envs in one batch. overlap: two fixed halves, one
             # stepping in the workers while the policy computes for the other.
             groups = [list(range(n_envs))]
-            if vector_env == "async" and n_envs > 1:
+            if overlap:
                 groups = [list(range(0, n_envs, 2)), list(range(1, n_envs, 2))]
             in_flight: list[list[int]] = [[] for _ in groups]
             while n_done < n_episodes:
