@@ -5,6 +5,7 @@ failed episodes, policy errors propagating."""
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -105,7 +106,10 @@ def test_per_row_generators_draw_each_row_alone():
 
 class CrashyEnv(gym.Env):
     """A 1-D env whose simulator crashes: in reset for seeds = 1 (mod 5), at step 3 for
-    seeds = 2 (mod 5). Score = steps taken / 10."""
+    seeds = 2 (mod 5); for seeds = 3 (mod 5) it kills its process at step 3 when
+    `hard_crash` (only for the async engine's workers). Score = steps taken / 10."""
+
+    hard_crash = False
 
     def __init__(self):
         self.observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)})
@@ -121,6 +125,8 @@ class CrashyEnv(gym.Env):
         self.t += 1
         if self.seed_ % 5 == 2 and self.t == 3:
             raise FloatingPointError("simulator diverged")
+        if self.hard_crash and self.seed_ % 5 == 3 and self.t == 3:
+            os._exit(3)  # as a segfault would
         return {"x": np.full(1, self.t / 10, np.float32)}, 0.0, False, False, {"score": self.t / 10, "success": False}
 
     def render(self):
@@ -163,6 +169,18 @@ def test_simulator_crash_is_a_failed_episode(crashy_env, engine, overlap):
         assert "error" not in episodes[index] and episodes[index]["steps"] == 6
         assert episodes[index]["max_score"] == pytest.approx(0.6)
     assert result["n_errors"] == 2 and result["mean_max_score"] == pytest.approx(0.4)
+    assert not mp.active_children()
+
+
+@pytest.mark.parametrize("overlap", [False, True])
+def test_async_survives_a_simulator_that_kills_its_worker(crashy_env, monkeypatch, overlap):
+    monkeypatch.setattr(CrashyEnv, "hard_crash", True)
+    result = evaluate_policy(ConstantPolicy(), crashy_env, n_episodes=6, seed=0, n_envs=2, max_episode_steps=6,
+                             vector_env="async", overlap=overlap)
+    episodes = result["episodes"]
+    assert episodes[3]["error"] == "the env's worker process died (exit code 3)" and episodes[3]["max_score"] == 0
+    assert [("error" in e) for e in episodes] == [False, True, True, True, False, False]
+    assert episodes[4]["max_score"] == pytest.approx(0.6) and episodes[5]["max_score"] == pytest.approx(0.6)
     assert not mp.active_children()
 
 

@@ -38,7 +38,9 @@ Engines (`vector_env`):
 Failures. An exception raised by the env's `reset` or `step` (a simulator crash) ends
 that episode as a failed one: score 0, not a success, and an `"error"` field with the
 exception's type and message; the sub-env is rebuilt for its next episode and the
-evaluation goes on (`n_errors` counts them). Exceptions raised by the policy
+evaluation goes on (`n_errors` counts them). The async engine also survives a simulator
+that kills its worker process (a segfault): that episode fails the same way and a new
+worker takes the slot. Exceptions raised by the policy
 (`predict_action`: a shape or key error, a config bug) and by building an env (bad
 `env_kwargs`) propagate unchanged.
 
@@ -223,31 +225,30 @@ class _InProcess:
 
 
 class _Workers:
-    """One worker process per sub-env slot (vector_env="async")."""
+    """One worker process per sub-env slot (vector_env="async"). A worker that dies (a
+    simulator that kills its process) is reported as a crash and replaced."""
 
     def __init__(self, factory: _EnvFactory, n: int):
         methods = mp.get_all_start_methods()
-        context = mp.get_context("fork" if "fork" in methods else "spawn")
-        self.conns, self.processes = [], []
+        self.context = mp.get_context("fork" if "fork" in methods else "spawn")
+        self.factory = factory
+        self.conns: list = [None] * n
+        self.processes: list = [None] * n
         try:
-            for _ in range(n):
-                parent, child = context.Pipe()
-                process = context.Process(target=_worker, args=(child, factory), daemon=True)
-                process.start()
-                child.close()
-                self.conns.append(parent)
-                self.processes.append(process)
             for i in range(n):
-                self._check(self._recv(i))
+                self._start(i)
+            for i in range(n):
+                self._check(self.conns[i].recv())
         except BaseException:
             self.close()
             raise
 
-    def _recv(self, i: int) -> tuple:
-        try:
-            return self.conns[i].recv()
-        except EOFError:
-            raise RuntimeError(f"rollout worker {i} died (exit code {self.processes[i].exitcode})") from None
+    def _start(self, i: int) -> None:
+        parent, child = self.context.Pipe()
+        process = self.context.Process(target=_worker, args=(child, self.factory), daemon=True)
+        process.start()
+        child.close()
+        self.conns[i], self.processes[i] = parent, process
 
     @staticmethod
     def _check(message: tuple) -> tuple:
@@ -256,27 +257,44 @@ class _Workers:
         return message
 
     def send_reset(self, i: int, seed: int, record_frames: bool) -> None:
-        self.conns[i].send(("reset", (seed, record_frames)))
+        self._send(i, ("reset", (seed, record_frames)))
 
     def send_step(self, i: int, actions: np.ndarray) -> None:
-        self.conns[i].send(("step", actions))
+        self._send(i, ("step", actions))
+
+    def _send(self, i: int, message: tuple) -> None:
+        try:
+            self.conns[i].send(message)
+        except (BrokenPipeError, OSError):
+            pass  # the worker died; receive() reports it
 
     def receive(self, i: int) -> tuple:
-        return self._check(self._recv(i))
+        try:
+            return self._check(self.conns[i].recv())
+        except (EOFError, OSError):
+            process = self.processes[i]
+            process.join(timeout=5)
+            self.conns[i].close()
+            self._start(i)  # a fresh worker for the next episode
+            self._check(self.conns[i].recv())
+            return "crash", f"the env's worker process died (exit code {process.exitcode})"
 
     def close(self) -> None:
         for conn in self.conns:
-            try:
-                conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
+            if conn is not None:
+                try:
+                    conn.send(("close", None))
+                except (BrokenPipeError, OSError):
+                    pass
         for process in self.processes:
-            process.join(timeout=5)
-            if process.is_alive():
-                process.terminate()
-                process.join(timeout=1)
+            if process is not None:
+                process.join(timeout=5)
+                if process.is_alive():
+                    process.terminate()
+                    process.join(timeout=1)
         for conn in self.conns:
-            conn.close()
+            if conn is not None:
+                conn.close()
 
 
 def evaluate_policy(
@@ -303,8 +321,8 @@ def evaluate_policy(
     sub-envs (see the module docstring). `noise_seed` seeds the
     policy noise (default: `seed`); the same `seed` with another `noise_seed` replays the
     same initial conditions with other policy noise. `policy_threads`: torch's intra-op
-    threads while the engine runs (default: unchanged for sync; for async, see the module
-    docstring).
+    threads while the engine runs (default: unchanged, except with `overlap`: see the
+    module docstring).
     Returns the aggregate metrics (`mean_max_score`, `mean_final_score`, `success_rate`,
     `n_episodes`, `n_errors`), `"episodes"`: one dict per episode (episode, seed, max_score,
     final_score, success, steps, and `error` for a crashed one), `"videos"`: rendered frames
