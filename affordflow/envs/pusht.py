@@ -17,6 +17,13 @@ so setting the position first and the angle second (what gym-pusht's `reset_to_s
 does, for legacy reasons) rotates the block's origin away from the requested position.
 Here the angle is set first and the position second, which puts the block exactly at
 the requested pose.
+
+Initial-state ranges: the paper evaluates Push-T on two sampling ranges of the initial
+state (INIT_RANGES): range a, agent x, y in (50, 450), block x, y in (200, 300), angle in
+(-pi, pi); range b, the same with block x, y in (100, 400) (gym-pusht's own range). With
+`init_range` set, `reset(seed=s)` draws the state uniformly from that range with the env's
+seeded RNG and puts it in place by the same exact-state reset as the demonstration
+replays; without it, the state is gym-pusht's own draw for seed s (integer positions).
 """
 
 from __future__ import annotations
@@ -48,6 +55,52 @@ LOCAL_KEYPOINTS = np.array(
 )
 SUCCESS_COVERAGE = 0.95  # Diffusion Policy's threshold (also gym-pusht's)
 OBS_TYPES = ("keypoint", "image")
+#: the paper's initial-state ranges (pixels, radians): (low, high) of the agent's x and y,
+#: the block's x and y, and the block's angle
+INIT_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    "a": {"agent": (50.0, 450.0), "block": (200.0, 300.0), "angle": (-np.pi, np.pi)},
+    "b": {"agent": (50.0, 450.0), "block": (100.0, 400.0), "angle": (-np.pi, np.pi)},
+}
+RANGE_KEYS = ("agent", "block", "angle")
+
+
+def resolve_init_range(init_range: str | dict | None) -> dict[str, tuple[float, float]] | None:
+    """A range name ("a", "b") or an explicit {agent, block, angle: [low, high]} as checked
+    (low, high) pairs; keys left out of an explicit range take range b's interval."""
+    if init_range is None:
+        return None
+    if isinstance(init_range, str):
+        if init_range not in INIT_RANGES:
+            raise ValueError(
+                f"pusht init_range {init_range!r} is not a named range; use one of {sorted(INIT_RANGES)} or "
+                "an explicit {agent: [low, high], block: [low, high], angle: [low, high]}"
+            )
+        return dict(INIT_RANGES[init_range])
+    if not isinstance(init_range, dict):
+        raise ValueError(f"pusht init_range must be a name {sorted(INIT_RANGES)} or a dict, got {init_range!r}")
+    unknown = sorted(set(init_range) - set(RANGE_KEYS))
+    if unknown:
+        raise ValueError(f"pusht init_range has unknown key(s) {unknown}; the keys are {list(RANGE_KEYS)}")
+    resolved = dict(INIT_RANGES["b"])
+    for key, bounds in init_range.items():
+        try:
+            low, high = (float(v) for v in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"pusht init_range[{key!r}] must be [low, high], got {bounds!r}") from None
+        if not low <= high:
+            raise ValueError(f"pusht init_range[{key!r}] must have low <= high, got [{low}, {high}]")
+        if key != "angle" and not (0.0 <= low and high <= 512.0):
+            raise ValueError(f"pusht init_range[{key!r}] must lie within the 512 px world [0, 512], got [{low}, {high}]")
+        resolved[key] = (low, high)
+    return resolved
+
+
+def sample_initial_state(rng: np.random.Generator, init_range: dict[str, tuple[float, float]]) -> np.ndarray:
+    """[agent_x, agent_y, block_x, block_y, block_angle] drawn uniformly from `init_range`."""
+    agent = rng.uniform(*init_range["agent"], size=2)
+    block = rng.uniform(*init_range["block"], size=2)
+    angle = rng.uniform(*init_range["angle"])
+    return np.array([agent[0], agent[1], block[0], block[1], angle])
 
 
 def block_keypoints(block_xy: np.ndarray, block_angle: float) -> np.ndarray:
@@ -69,13 +122,19 @@ class PushTEnv(gym.Env):
     (Diffusion Policy's reward, so the mean of per-episode max scores is DP's "mean score"),
     "success" (coverage > 0.95; the episode terminates then, as in Diffusion Policy).
     `reset(options={"reset_to_state": [agent_x, agent_y, block_x, block_y, block_angle]})`
-    starts from that exact state; `reset(seed=s)` from gym-pusht's random state for seed s.
+    starts from that exact state; `reset(seed=s)` from a random state for seed s: drawn from
+    `init_range` ("a", "b" or an explicit {agent, block, angle: [low, high]}, see
+    INIT_RANGES) when given, else gym-pusht's own draw.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, obs_type: str = "keypoint", image_size: int = 96, render_size: int = 256):
+    def __init__(
+        self, obs_type: str = "keypoint", image_size: int = 96, render_size: int = 256,
+        init_range: str | dict | None = None,
+    ):
         super().__init__()
+        self.init_range = resolve_init_range(init_range)
         if obs_type not in OBS_TYPES:
             raise ValueError(f"pusht obs_type must be one of {OBS_TYPES}, got {obs_type!r}")
         if render_size < 96:
@@ -143,6 +202,8 @@ class PushTEnv(gym.Env):
             raise ValueError(f"pusht reset got unknown option(s) {sorted(options)}; the only option is 'reset_to_state'")
         # Seeds gym-pusht's RNG and draws its random initial state.
         self._env.reset(seed=seed)
+        if state is None and self.init_range is not None:
+            state = sample_initial_state(self.np_random, self.init_range)  # seeded by super().reset
         if state is not None:
             state = np.asarray(state, dtype=np.float64).reshape(-1)
             if state.shape != (5,):
