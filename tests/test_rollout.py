@@ -17,12 +17,13 @@ from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from torch import nn
 from torch.utils.data import DataLoader, TensorDataset
 
-from affordflow.callbacks.rollout import RolloutCallback
+from affordflow.callbacks.rollout import PolicyError, RolloutCallback
 from affordflow.envs.closed_loop import evaluate_policy
 from affordflow.callbacks.video import write_mp4
 from affordflow.envs.multistep import MultiStepWrapper
 from affordflow.envs.pusht import PushTEnv
 from affordflow.metrics import coverage
+from affordflow.metrics.rollout import BestRolloutScore, RolloutScore
 
 MAX_STEPS = 24  # env steps per test episode: 3 action chunks of 8
 
@@ -112,6 +113,25 @@ def test_coverage_metrics():
         coverage.aggregate([0.5], [0.5, 0.4], [True])
     with pytest.raises(ValueError, match="at least one score"):
         coverage.max_coverage([[0.5], []])
+
+
+def test_rollout_score_metrics():
+    score = RolloutScore()
+    score.update([0.7, 0.96], [0.4, 0.96], [False, True])
+    score.update_episodes([{"max_score": 0.5, "final_score": 0.5, "success": False}])
+    out = {k: float(v) for k, v in score.compute().items()}
+    want = coverage.aggregate([0.7, 0.96, 0.5], [0.4, 0.96, 0.5], [False, True, False])
+    assert out == pytest.approx(want)
+    score.reset()
+    with pytest.raises(ValueError, match="no episode"):
+        score.compute()
+    with pytest.raises(ValueError, match="differ in length"):
+        score.update([0.5], [0.5, 0.4], [True])
+    best = BestRolloutScore()
+    assert float(best.compute()) == float("-inf")
+    for value in (0.3, 0.8, 0.5):
+        best.update(value)
+    assert float(best.compute()) == pytest.approx(0.8)
 
 
 # ---------------------------------------------------------------------- evaluate_policy
@@ -223,10 +243,55 @@ def test_env_crash_is_a_failed_rollout_and_training_goes_on(tmp_path, monkeypatc
     assert len(rows) == 2
     for row in rows:
         assert float(row["rollout/crashed"]) == 1 and float(row["rollout/success_rate"]) == 0
+        assert float(row["rollout/best_mean_max_score"]) == 0
     captured = capsys.readouterr()
     assert "simulated physics crash" in captured.err and "Traceback" in captured.err
     assert "CRASHED" in captured.out
     assert policy.training
+
+
+class AlternatingPolicy(TowardBlockPolicy):
+    """Walks toward the block in epoch 0 and stands still after it: two different scores."""
+
+    def on_train_epoch_start(self):
+        self.gain.data.fill_(1.0 if self.current_epoch == 0 else 0.0)
+
+
+def test_callback_logs_the_best_score_so_far(tmp_path):
+    callback = RolloutCallback("pusht", every_n_epochs=1, n_episodes=2, n_envs=2, max_episode_steps=MAX_STEPS, n_videos=0)
+    trainer = _trainer(tmp_path, callback, max_epochs=3)
+    trainer.fit(AlternatingPolicy(), _loader())
+    rows = _csv_rows(trainer)
+    current = [float(row["rollout/mean_max_score"]) for row in rows]
+    best = [float(row["rollout/best_mean_max_score"]) for row in rows]
+    assert len(rows) == 3 and current[0] != pytest.approx(current[1])
+    assert best == pytest.approx(list(np.maximum.accumulate(current)))
+    # the best survives a checkpoint round trip (a resumed run goes on from it)
+    restored = RolloutCallback("pusht")
+    restored.load_state_dict(callback.state_dict())
+    assert float(restored.best.compute()) == pytest.approx(max(current))
+
+
+class MissingKeyPolicy(TowardBlockPolicy):
+    def predict_action(self, obs):
+        return super().predict_action({"agent_pos": obs["agent_pos"], "keypoint": obs["image"]})
+
+
+class WrongActionDimPolicy(TowardBlockPolicy):
+    def predict_action(self, obs):
+        actions = super().predict_action(obs)
+        return torch.cat([actions, actions[..., :1]], dim=-1)  # (B, Ta, 3) for a 2-D action
+
+
+@pytest.mark.parametrize("policy_class, message", [(MissingKeyPolicy, "KeyError: 'image'"),
+                                                   (WrongActionDimPolicy, r"shape \(1, 8, 3\)")])
+def test_policy_side_error_fails_the_fit(tmp_path, policy_class, message):
+    callback = RolloutCallback("pusht", every_n_epochs=1, n_episodes=1, max_episode_steps=MAX_STEPS, n_videos=0)
+    trainer = _trainer(tmp_path, callback, max_epochs=2)
+    with pytest.raises(PolicyError, match=message) as info:
+        trainer.fit(policy_class(), _loader())
+    assert "rollout epoch 0 on pusht" in str(info.value) and "config bug" in str(info.value)
+    assert trainer.current_epoch == 0  # it stopped at the first rollout
 
 
 def test_callback_is_configurable_from_yaml():

@@ -2,9 +2,16 @@
 
 `RolloutCallback` calls `affordflow.envs.closed_loop.evaluate_policy` every N training
 epochs (and once at the end of training), logs `rollout/mean_max_score`,
+`rollout/best_mean_max_score` (the best so far in this run: the paper's max performance),
 `rollout/mean_final_score`, `rollout/success_rate`, `rollout/n_episodes` and
 `rollout/crashed`, writes mp4s of the first episodes, and logs them to wandb when a
 WandbLogger is attached.
+
+Failures are told apart by where they are raised: the policy is handed to the engine
+wrapped in `PolicySide`, which turns any exception of `predict_action` (a missing key, a
+wrong shape: a config bug that every later rollout would repeat) into a `PolicyError`
+that fails the fit with its message; any other exception (the simulator crashed) is a
+failed rollout, logged as such, and training goes on.
 """
 
 from __future__ import annotations
@@ -21,9 +28,42 @@ from lightning.pytorch.loggers import WandbLogger
 
 from affordflow.callbacks.video import write_mp4
 from affordflow.envs.closed_loop import evaluate_policy
+from affordflow.errors import UserError
+from affordflow.metrics.rollout import BestRolloutScore, RolloutScore
 from affordflow.registry import ENVS
 
 METRIC_PREFIX = "rollout/"
+
+
+class PolicyError(UserError):
+    """The policy failed on the env's observations (or returned unusable actions)."""
+
+
+class PolicySide:
+    """The policy as the engine calls it; an exception raised by `predict_action`, or
+    actions of the wrong shape, become a PolicyError naming the policy as the cause."""
+
+    def __init__(self, policy, action_dim: int | None = None):
+        self.policy, self.action_dim = policy, action_dim
+        self.n_obs_steps, self.n_action_steps = policy.n_obs_steps, policy.n_action_steps
+
+    def predict_action(self, obs):
+        try:
+            actions = self.policy.predict_action(obs)
+        except Exception as error:
+            raise PolicyError(
+                f"the policy failed on the env's observations (a config bug, not a simulator crash): "
+                f"{type(error).__name__}: {error}"
+            ) from error
+        batch = len(next(iter(obs.values())))
+        expected = (batch, self.n_action_steps, self.action_dim if self.action_dim is not None else "Da")
+        shape = tuple(getattr(actions, "shape", ()))
+        if len(shape) != 3 or shape[:2] != expected[:2] or (self.action_dim is not None and shape[2] != self.action_dim):
+            raise PolicyError(
+                f"the policy returned actions of shape {shape}; the env needs (B, n_action_steps, action_dim) = "
+                f"{expected} (a config bug, not a simulator crash)"
+            )
+        return actions
 
 
 class RolloutCallback(pl.Callback):
@@ -31,9 +71,12 @@ class RolloutCallback(pl.Callback):
 
     Runs on global rank zero only, never during sanity checking or `fast_dev_run`.
     The policy is put in eval mode under `torch.no_grad()` and its train/eval flags
-    are restored afterwards. Any exception during a rollout is printed with its
-    traceback and logged as a failed rollout (`rollout/crashed` = 1, scores and
-    success 0); training goes on. Videos go to `<log_dir>/videos/epoch=XXXX_ep=Y.mp4`.
+    are restored afterwards. An exception on the policy side (see PolicySide) fails the
+    fit with its message; any other exception during a rollout (the simulator) is printed
+    with its traceback and logged as a failed rollout (`rollout/crashed` = 1, scores and
+    success 0); training goes on. `rollout/best_mean_max_score` is the best mean max
+    score of this run so far (kept in the callback's state, so a resumed run goes on from
+    it). Videos go to `<log_dir>/videos/epoch=XXXX_ep=Y.mp4`.
 
     Args:
         env: name of the env in `affordflow.registry.ENVS` (e.g. "pusht").
@@ -86,6 +129,27 @@ class RolloutCallback(pl.Callback):
         self.video_dir: Path | None = None
         self._last_evaluated_step = -1
         self.last_metrics: dict[str, float] = {}
+        self.best = BestRolloutScore()
+        self._action_dim: int | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"best_mean_max_score": float(self.best.compute())}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.best.reset()
+        best = state_dict.get("best_mean_max_score", float("-inf"))
+        if best > float("-inf"):
+            self.best.update(best)
+
+    def _env_action_dim(self) -> int | None:
+        if self._action_dim is None:
+            env = ENVS.build(self.env, self.env_kwargs)
+            try:
+                shape = getattr(env.action_space, "shape", None)
+                self._action_dim = int(shape[-1]) if shape else None
+            finally:
+                env.close()
+        return self._action_dim
 
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         # trainer.log_dir broadcasts across ranks, so it must be read here, on every rank.
@@ -121,9 +185,10 @@ class RolloutCallback(pl.Callback):
         start = time.perf_counter()
         pl_module.eval()
         try:
+            driver = PolicySide(pl_module, self._env_action_dim())
             with torch.no_grad():
                 result = evaluate_policy(
-                    pl_module,
+                    driver,
                     self.env,
                     self.env_kwargs,
                     n_episodes=self.n_episodes,
@@ -132,17 +197,24 @@ class RolloutCallback(pl.Callback):
                     max_episode_steps=self.max_episode_steps,
                     n_videos=self.n_videos,
                 )
+        except PolicyError as error:
+            raise PolicyError(f"rollout epoch {epoch} on {self.env}: {error}") from error.__cause__
         except Exception:
             traceback.print_exc()
             print(f"rollout epoch {epoch}: {self.env} CRASHED (traceback above); logged as a failed rollout")
             metrics = {"mean_max_score": 0.0, "mean_final_score": 0.0, "success_rate": 0.0, "n_episodes": 0.0}
             self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()} | {METRIC_PREFIX + "crashed": 1.0}
+            self.last_metrics[METRIC_PREFIX + "best_mean_max_score"] = self._best_or(0.0)
             return dict(self.last_metrics)
         finally:
             for module, training in modes.items():
                 module.training = training  # each module's own flag (frozen parts may stay in eval)
 
-        metrics = {key: float(result[key]) for key in ("mean_max_score", "mean_final_score", "success_rate", "n_episodes")}
+        score = RolloutScore()
+        score.update_episodes(result["episodes"])
+        metrics = {key: float(value) for key, value in score.compute().items()}
+        self.best.update(metrics["mean_max_score"])
+        metrics["best_mean_max_score"] = self._best_or(0.0)
         metrics["crashed"] = 0.0
         self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()}
         try:
@@ -152,12 +224,17 @@ class RolloutCallback(pl.Callback):
             print(f"rollout epoch {epoch}: could not write the rollout videos (traceback above)")
             paths = []
         print(
-            f"rollout epoch {epoch}: {self.env} mean max score {metrics['mean_max_score']:.3f}, "
+            f"rollout epoch {epoch}: {self.env} mean max score {metrics['mean_max_score']:.3f} "
+            f"(best {metrics['best_mean_max_score']:.3f}), "
             f"final {metrics['mean_final_score']:.3f}, success {metrics['success_rate']:.2f} "
             f"({self.n_episodes} episodes, {time.perf_counter() - start:.1f} s)"
             + (f"; videos in {paths[0].parent}" if paths else "")
         )
         return dict(self.last_metrics)
+
+    def _best_or(self, default: float) -> float:
+        best = float(self.best.compute())
+        return best if best > float("-inf") else default
 
     def _save_videos(self, trainer: pl.Trainer, epoch: int, videos: list[list[np.ndarray]]) -> list[Path]:
         video_dir = self.video_dir or Path(trainer.default_root_dir) / "videos"
