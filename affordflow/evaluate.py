@@ -159,6 +159,9 @@ def summarize(replications: list[dict[str, Any]]) -> dict[str, float]:
     """Mean, standard deviation (ddof 1; 0 for one replication), min and max over the
     replications of each metric's per-replication mean."""
     out: dict[str, float] = {}
+    rates = sorted((k for k in replications[0] if k[:1] == "p" and k[1:].isdigit()), key=lambda k: int(k[1:]))
+    for key in rates:  # kitchen: p1..p4, the fraction of episodes with at least k tasks done
+        out[key] = float(np.mean([r[key] for r in replications]))
     for key in METRICS:
         values = np.array([r[key] for r in replications], dtype=np.float64)
         out[key] = float(values.mean())
@@ -271,8 +274,14 @@ def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replicat
             )
         if replication == 0:
             videos = result["videos"]
+        rates = {}
+        if env == "kitchen":
+            from affordflow.envs.kitchen import N_SUCCESS, completion_rates
+
+            n_success = int(env_kwargs.get("n_success", N_SUCCESS))
+            rates = completion_rates([e["max_score"] for e in result["episodes"]], n_success)
         runs.append({"replication": replication, "noise_seed": seed_r,
-                     **{key: float(result[key]) for key in METRICS},
+                     **{key: float(result[key]) for key in METRICS}, **rates,
                      "episodes": [dict(e, replication=replication) for e in result["episodes"]]})
     return {**summarize(runs), "n_episodes": episodes, "n_replications": replications,
             "replications": runs, "videos": videos}
@@ -344,6 +353,9 @@ def main(argv: list[str] | None = None) -> dict:
         table.add_row("max", "", f"{result['max_max_score']:.3f}", f"{result['max_final_score']:.3f}",
                       f"{result['max_success_rate']:.3f}")
     console.print(table)
+    rates = [key for key in result if key[:1] == "p" and key[1:].isdigit()]
+    if rates:
+        console.print("episodes with at least k tasks done: " + ", ".join(f"{k} {result[k]:.3f}" for k in rates))
     for index, frames in enumerate(result["videos"]):
         path = write_mp4(args.video_dir / f"ep={index}.mp4", frames)
         console.print(f"video: {path}")

@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # this checkout's affordflow, not another installed copy
 CONFIGS = REPO / "configs" / "pusht"
 #: trained models: the sampler delta applied over configs/pusht/lowdim.yaml
 TRAINED = {"flow": None, "ddpm": "ddpm.yaml", "score": "score.yaml"}
@@ -96,6 +97,7 @@ def train(method: str, args: argparse.Namespace) -> Path:
         "logger": [{"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": str(folder.parent), "name": name}}],
         "callbacks": [],  # no rollouts during training: the table evaluates the last checkpoint
         "enable_model_summary": False,
+        "num_sanity_val_steps": 0,
     }
     if args.max_steps is not None:
         trainer.update({"max_steps": args.max_steps, "max_epochs": -1})
@@ -115,7 +117,8 @@ def train(method: str, args: argparse.Namespace) -> Path:
         command += ["--ckpt_path", str(previous[-1])]  # a cut-short run resumes exactly
     _log(f"training {method}: {' '.join(command)} (log: {folder / 'fit.log'})")
     start = time.perf_counter()
-    env = dict(os.environ, WANDB_MODE="disabled", AFFORDFLOW_PUSHT_ZARR=str(args.zarr))
+    env = dict(os.environ, WANDB_MODE="disabled", AFFORDFLOW_PUSHT_ZARR=str(args.zarr),
+               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
     with open(folder / "fit.log", "a") as log:
         code = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
     if code != 0:

@@ -4,7 +4,8 @@
 epochs (and once at the end of training), logs `rollout/mean_max_score`,
 `rollout/best_mean_max_score` (the best so far in this run: the paper's max performance),
 `rollout/mean_final_score`, `rollout/success_rate`, `rollout/n_episodes` and
-`rollout/crashed`, writes mp4s of the first episodes, and logs them to wandb when a
+`rollout/crashed` (and for kitchen `rollout/p1`..`p4`, the fraction of episodes with at
+least k tasks done), writes mp4s of the first episodes, and logs them to wandb when a
 WandbLogger is attached.
 
 Failures are told apart by where they are raised: the policy is handed to the engine
@@ -213,6 +214,11 @@ class RolloutCallback(pl.Callback):
         score = RolloutScore()
         score.update_episodes(result["episodes"])
         metrics = {key: float(value) for key, value in score.compute().items()}
+        if self.env == "kitchen":  # p1..p4 as Diffusion Policy reports them
+            from affordflow.envs.kitchen import N_SUCCESS, completion_rates
+
+            n_success = int(self.env_kwargs.get("n_success", N_SUCCESS))
+            metrics.update(completion_rates([e["max_score"] for e in result["episodes"]], n_success))
         self.best.update(metrics["mean_max_score"])
         metrics["best_mean_max_score"] = self._best_or(0.0)
         metrics["crashed"] = 0.0

@@ -16,10 +16,16 @@ Observation (per step, float32):
   "object_qpos"  (21,) = state[9:30]
   "ee_pos"       (3,)  end-effector site position (world frame)
 
-Metric: a sub-task is completed when its joints come within 0.3 (L2) of the goal, as in
-D4RL; once completed it stays completed. info["score"] is the fraction of the 4 target
-tasks completed so far (Diffusion Policy reports p1..p4 = P(at least k tasks)),
-info["n_completed"] the count, info["success"] whether all 4 are done.
+Metric (as Diffusion Policy and the paper score it): a sub-task is completed when its
+joints come within 0.3 (L2) of the goal, as in D4RL; once completed it stays completed.
+Any of the 7 tasks counts, in any order (`tasks`, default all 7). info["n_completed"] is
+the count so far, info["score"] = min(n_completed, n_success) / n_success and
+info["success"] = n_completed >= n_success (n_success = 4 by default). Diffusion Policy
+reports p1..p4 = the fraction of episodes with at least k tasks completed:
+`completion_rates(max_scores)` computes them from the per-episode scores (the score never
+decreases, so its maximum holds the count), and the mean max score is (p1 + .. + p4) / 4.
+The goal part of the state (`goal_tasks`) is separate from the scoring: it stays the 4
+tasks of the published demonstrations, which the policies are trained to read.
 """
 
 from __future__ import annotations
@@ -37,7 +43,9 @@ import numpy as np  # noqa: E402
 from affordflow.envs.rendering import FrameRenderer  # noqa: E402
 from affordflow.registry import ENVS  # noqa: E402
 
+#: the 4 tasks of the published multi-task demonstrations (their goals fill state[30:60])
 TASKS = ("microwave", "kettle", "light switch", "slide cabinet")
+N_SUCCESS = 4  # tasks completed for a success (Diffusion Policy's p4)
 COMPLETION_THRESHOLD = 0.3  # D4RL's BONUS_THRESH
 # qpos indices of each task's joints and their goal values (D4RL / gymnasium-robotics)
 TASK_QPOS_INDICES = {
@@ -58,6 +66,8 @@ TASK_GOALS = {
     "microwave": np.array([-0.75]),
     "kettle": np.array([-0.23, 0.75, 1.62, 0.99, 0.0, 0.0, -0.06]),
 }
+#: every task of the kitchen; any of them counts toward the score
+ALL_TASKS = tuple(TASK_GOALS)
 CAMERA = {"distance": 2.2, "azimuth": 70.0, "elevation": -35.0, "lookat": (-0.2, 0.5, 2.0)}
 
 
@@ -67,6 +77,15 @@ def goal_vector(tasks: Sequence[str]) -> np.ndarray:
     for task in tasks:
         goal[TASK_QPOS_INDICES[task]] = TASK_GOALS[task]
     return goal
+
+
+def completion_rates(max_scores: Sequence[float], n_success: int = N_SUCCESS) -> dict[str, float]:
+    """{"p1": .., "p<n_success>": ..}: the fraction of episodes with at least k tasks completed,
+    from per-episode max scores (score = min(n_completed, n_success) / n_success)."""
+    counts = np.rint(np.asarray(max_scores, dtype=np.float64) * n_success)
+    if counts.size == 0:
+        raise ValueError("completion_rates needs at least one episode")
+    return {f"p{k}": float((counts >= k).mean()) for k in range(1, n_success + 1)}
 
 
 def completed_tasks(qpos: np.ndarray, tasks: Sequence[str]) -> list[str]:
@@ -81,23 +100,36 @@ def completed_tasks(qpos: np.ndarray, tasks: Sequence[str]) -> list[str]:
 class KitchenEnv(gym.Env):
     """FrankaKitchen-v1 with the D4RL state vector, per-task completion and a cheap renderer.
 
-    `robot_init_noise` (radians, uniform) perturbs the arm's start joints per seed; the
-    default 0 starts where D4RL does, so the only randomness is the env's observation noise.
+    `tasks`: the tasks that count (default all 7, any order); `n_success`: completions for
+    a success (default 4); `goal_tasks`: whose goals fill state[30:60] (default the 4
+    demonstrated ones). `robot_init_noise` (radians, uniform) perturbs the arm's start
+    joints per seed; the default 0 starts where D4RL does, so the only randomness is the
+    env's observation noise.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
 
     def __init__(
         self,
-        tasks: Sequence[str] = TASKS,
+        tasks: Sequence[str] = ALL_TASKS,
         render_size: int = 128,
         robot_init_noise: float = 0.0,
         terminate_on_success: bool = True,
+        n_success: int = N_SUCCESS,
+        goal_tasks: Sequence[str] = TASKS,
     ):
         super().__init__()
-        unknown = [t for t in tasks if t not in TASK_GOALS]
-        if unknown or not tasks:
-            raise ValueError(f"kitchen tasks must be a non-empty subset of {sorted(TASK_GOALS)}, got {list(tasks)}")
+        for name, given in (("tasks", tasks), ("goal_tasks", goal_tasks)):
+            unknown = [t for t in given if t not in TASK_GOALS]
+            if unknown or not given or len(set(given)) != len(given):
+                raise ValueError(f"kitchen {name} must be a non-empty subset of {sorted(TASK_GOALS)} without "
+                                 f"repeats, got {list(given)}")
+        n_success = min(int(n_success), len(tasks)) if n_success == N_SUCCESS else n_success
+        if isinstance(n_success, bool) or not isinstance(n_success, int) or not 1 <= n_success <= len(tasks):
+            raise ValueError(f"kitchen n_success must be an integer in 1..{len(tasks)} (the number of tasks), "
+                             f"got {n_success!r}")
+        self.n_success = n_success
+        self.goal_tasks = tuple(goal_tasks)
         from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv as _GymKitchenEnv
 
         self.tasks = tuple(tasks)
@@ -110,7 +142,7 @@ class KitchenEnv(gym.Env):
         self._env = _GymKitchenEnv(tasks_to_complete=list(self.tasks), terminate_on_tasks_completed=False)
         self.model = self._env.model
         self.data = self._env.data
-        self._goal = goal_vector(self.tasks)
+        self._goal = goal_vector(self.goal_tasks)
         self._ee_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
         self._renderer: FrameRenderer | None = None
         self._completed: list[str] = []
@@ -136,8 +168,8 @@ class KitchenEnv(gym.Env):
         return {
             "tasks_completed": list(self._completed),
             "n_completed": len(self._completed),
-            "score": len(self._completed) / len(self.tasks),
-            "success": len(self._completed) == len(self.tasks),
+            "score": min(len(self._completed), self.n_success) / self.n_success,
+            "success": len(self._completed) >= self.n_success,
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
