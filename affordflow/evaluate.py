@@ -19,8 +19,10 @@ Sampling can differ from training: `--sampler ddim` runs a DDPM-trained model wi
 DDIM schedule (the paper's DDIM rows; the trained noise schedule is carried over),
 `--solver` picks another solver of the same method, `--num_inference_steps` sets the step
 count (an adaptive solver such as dopri5 picks its own steps, so a step count needs
-`--solver` with a fixed-step one), `--sampler_kwargs` sets any other sampling option
-(e.g. '{"timestep_spacing": "leading"}'). Bad input is one line and exit code 2.
+`--solver` with a fixed-step one), `--timestep_spacing` picks DDPM/DDIM's timesteps
+(trailing, the default, or diffusers' leading), `--sampler_kwargs` sets any other
+sampling option. The noise of a call depends on its batch, so compare runs with the same
+`--n_envs`. Bad input is one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -107,6 +109,9 @@ def configure_sampler(
                 "which sampling cannot change"
             )
     accepted = _sampler_options(name)
+    unknown = sorted(set(sampler_kwargs) - set(accepted))
+    if unknown:
+        raise UserError(f"the {name} sampler has no option(s) {unknown}; its options are {accepted}")
     if solver is not None:
         if "solver" not in accepted:
             raise UserError(f"--solver: the {name} sampler has no solver option")
@@ -203,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--solver", default=None, help="solver of the sampler, e.g. euler, rk4 (default: the policy's)")
     parser.add_argument("--num_inference_steps", type=int, default=None,
                         help="sampler steps per action chunk (default: the policy's own)")
+    parser.add_argument("--timestep_spacing", default=None, choices=["trailing", "leading", "linspace"],
+                        help="DDPM/DDIM: which trained timesteps a few-step run visits (default: the policy's)")
     parser.add_argument("--sampler_kwargs", default="{}", help="other sampling options as JSON (default: {})")
     parser.add_argument("--json", type=Path, default=None, help="write the results here (must not exist)")
     parser.add_argument("--videos", type=int, default=0, help="record this many first episodes (default: 0)")
@@ -299,6 +306,8 @@ def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     env_kwargs = check_args(args)
     sampler_kwargs = _json_object(args.sampler_kwargs, "--sampler_kwargs")
+    if args.timestep_spacing is not None:
+        sampler_kwargs["timestep_spacing"] = args.timestep_spacing
     if args.sampler is not None:
         SAMPLERS.get(args.sampler)
     read_checkpoint(args.ckpt, expect=Policy)
@@ -369,7 +378,9 @@ def main(argv: list[str] | None = None) -> dict:
             "env_kwargs": env_kwargs,
             "sampler": {"trained": policy.hparams.get("sampler") or "flow", "used": type(sampler).__name__,
                         "num_inference_steps": getattr(sampler, "num_inference_steps", None),
-                        "solver": getattr(sampler, "solver", None)},
+                        "solver": getattr(sampler, "solver", None),
+                        "timestep_spacing": sampler.scheduler.config.timestep_spacing
+                        if hasattr(sampler, "scheduler") else None},
             "seconds": seconds,
             **{k: v for k, v in summary.items() if k != "episodes"},
         }

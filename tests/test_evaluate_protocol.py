@@ -118,9 +118,12 @@ def test_cli_replications_and_json(tmp_path, ckpts, capsys):
 # ------------------------------------------------------------------------------ samplers
 def test_ddpm_model_sampled_with_ddim(tmp_path, ckpts, capsys):
     out = tmp_path / "ddim.json"
-    main(_args(ckpts["ddpm"], "--sampler", "ddim", "--num_inference_steps", "3", "--json", str(out)))
+    main(_args(ckpts["ddpm"], "--sampler", "ddim", "--num_inference_steps", "3", "--timestep_spacing", "leading",
+               "--json", str(out)))
     record = json.loads(out.read_text())
-    assert record["sampler"] == {"trained": "ddpm", "used": "DDIM", "num_inference_steps": 3, "solver": None}
+    assert record["command"]["timestep_spacing"] == "leading"
+    assert record["sampler"] == {"trained": "ddpm", "used": "DDIM", "num_inference_steps": 3, "solver": None,
+                                 "timestep_spacing": "leading"}
     assert "with the ddim sampler" in " ".join(capsys.readouterr().out.split())
     policy = Policy.load_from_checkpoint(str(ckpts["ddpm"]))
     configure_sampler(policy, "ddim", {"timestep_spacing": "leading"})
@@ -151,6 +154,7 @@ def test_adaptive_solver_needs_a_fixed_step_solver_for_a_step_count(ckpts, capsy
         ("ddpm", ["--num_inference_steps", "80"], "exceeds num_train_timesteps"),
         ("bc", ["--num_inference_steps", "4"], "one network call"),
         ("flow", ["--solver", "rk45"], "unknown solver"),
+        ("flow", ["--timestep_spacing", "leading"], "the flow sampler has no option(s) ['timestep_spacing']"),
         ("flow", ["--init_range", "c"], "not a named range"),
         ("flow", ["--init_range", "{block: 3}"], "not valid JSON"),
         ("flow", ["--env_kwargs", "[1]"], "must be a JSON object"),
