@@ -283,9 +283,9 @@ def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replicat
             videos = result["videos"]
         rates = {}
         if env == "kitchen":
-            from affordflow.envs.kitchen import N_SUCCESS, completion_rates
+            from affordflow.envs.kitchen import completion_rates, kitchen_n_success
 
-            n_success = int(env_kwargs.get("n_success", N_SUCCESS))
+            n_success = kitchen_n_success(env_kwargs)
             rates = completion_rates([e["max_score"] for e in result["episodes"]], n_success)
         runs.append({"replication": replication, "noise_seed": seed_r,
                      **{key: float(result[key]) for key in METRICS}, **rates,

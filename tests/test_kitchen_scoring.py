@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from affordflow.envs.kitchen import (ALL_TASKS, TASK_GOALS, TASK_QPOS_INDICES, TASKS, KitchenEnv,
-                                     completion_rates, goal_vector)
+                                     completion_rates, goal_vector, kitchen_n_success)
 
 
 def _complete(env, tasks):
@@ -53,6 +53,7 @@ def test_options_and_bad_input():
     env = KitchenEnv(tasks=["microwave", "kettle"], render_size=64)
     try:
         assert env.n_success == 2  # the default 4 is capped at the number of tasks
+        assert kitchen_n_success({"tasks": ["microwave", "kettle"]}) == 2 and kitchen_n_success({}) == 4
     finally:
         env.close()
     with pytest.raises(ValueError, match="n_success must be an integer in 1..7"):

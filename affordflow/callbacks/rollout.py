@@ -130,11 +130,12 @@ class RolloutCallback(pl.Callback):
         self.video_dir: Path | None = None
         self._last_evaluated_step = -1
         self.last_metrics: dict[str, float] = {}
-        self.best = BestRolloutScore()
+        # rollouts run on rank zero only: the metrics must not wait for the other ranks
+        self.best = BestRolloutScore(sync_on_compute=False)
         self._action_dim: int | None = None
 
     def state_dict(self) -> dict[str, Any]:
-        return {"best_mean_max_score": float(self.best.compute())}
+        return {"best_mean_max_score": float(self.best.best)}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.best.reset()
@@ -211,13 +212,13 @@ class RolloutCallback(pl.Callback):
             for module, training in modes.items():
                 module.training = training  # each module's own flag (frozen parts may stay in eval)
 
-        score = RolloutScore()
+        score = RolloutScore(sync_on_compute=False)
         score.update_episodes(result["episodes"])
         metrics = {key: float(value) for key, value in score.compute().items()}
         if self.env == "kitchen":  # p1..p4 as Diffusion Policy reports them
-            from affordflow.envs.kitchen import N_SUCCESS, completion_rates
+            from affordflow.envs.kitchen import completion_rates, kitchen_n_success
 
-            n_success = int(self.env_kwargs.get("n_success", N_SUCCESS))
+            n_success = kitchen_n_success(self.env_kwargs)
             metrics.update(completion_rates([e["max_score"] for e in result["episodes"]], n_success))
         self.best.update(metrics["mean_max_score"])
         metrics["best_mean_max_score"] = self._best_or(0.0)
@@ -239,7 +240,7 @@ class RolloutCallback(pl.Callback):
         return dict(self.last_metrics)
 
     def _best_or(self, default: float) -> float:
-        best = float(self.best.compute())
+        best = float(self.best.best)  # the state itself: compute() before any update would warn
         return best if best > float("-inf") else default
 
     def _save_videos(self, trainer: pl.Trainer, epoch: int, videos: list[list[np.ndarray]]) -> list[Path]:

@@ -79,6 +79,14 @@ def goal_vector(tasks: Sequence[str]) -> np.ndarray:
     return goal
 
 
+def kitchen_n_success(env_kwargs: dict) -> int:
+    """The n_success a KitchenEnv built with `env_kwargs` uses (the default 4 is capped at
+    the number of tasks)."""
+    n_tasks = len(env_kwargs.get("tasks", ALL_TASKS))
+    n_success = env_kwargs.get("n_success", N_SUCCESS)
+    return min(int(n_success), n_tasks) if n_success == N_SUCCESS else int(n_success)
+
+
 def completion_rates(max_scores: Sequence[float], n_success: int = N_SUCCESS) -> dict[str, float]:
     """{"p1": .., "p<n_success>": ..}: the fraction of episodes with at least k tasks completed,
     from per-episode max scores (score = min(n_completed, n_success) / n_success)."""
