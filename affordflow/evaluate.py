@@ -188,10 +188,9 @@ def parse_init_range(text: str | None):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m affordflow.evaluate", description=__doc__.split("\n\n")[0], allow_abbrev=False,
-        exit_on_error=False,
-    )
+    from affordflow.errors import ArgumentParser  # a bad command line is one line, exit 2
+
+    parser = ArgumentParser(prog="python -m affordflow.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--ckpt", required=True, type=Path, help="policy checkpoint (.ckpt)")
     parser.add_argument("--env", required=True, help=f"env name in affordflow's ENVS registry ({', '.join(ENVS.names())})")
     parser.add_argument("--env_kwargs", default="{}", help='env options as JSON, e.g. \'{"obs_type": "image"}\' (default: {})')

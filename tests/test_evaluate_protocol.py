@@ -167,6 +167,7 @@ def test_bad_input_is_one_line_and_exit_2(ckpts, capsys, ckpt, extra, message):
 
 
 def test_range_is_for_pusht_and_missing_ckpt(tmp_path, capsys):
+    assert "--ckpt" in _error(capsys, ["--env", "pusht"])  # a missing required option: one line too
     err = _error(capsys, ["--ckpt", str(tmp_path / "none.ckpt"), "--env", "kitchen", "--init_range", "a"])
     assert "pusht option" in err
     assert "does not exist" in _error(capsys, ["--ckpt", str(tmp_path / "none.ckpt"), "--env", "pusht"])
