@@ -10,9 +10,10 @@ seeds by default), so the numbers are comparable with the ones logged in trainin
 The paper's protocol: `--episodes N` initial conditions (env seeds `seed .. seed + N - 1`;
 `--init_range a|b` draws them from the paper's Push-T ranges) are each run in
 `--replications K` replications that differ only in the policy's sampling noise.
-Replication 0 draws its noise exactly as the rollout callback does (so it reproduces the
-number logged in training); replication r > 0 draws from a generator seeded with
-`noise_seed(seed, r)`. The table gives each replication's means over the N episodes and the
+Each episode draws its policy noise from its own generator, seeded from the episode's
+seed and the replication's `noise_seed(seed, r)` (affordflow/envs/closed_loop.py), so a
+result does not depend on `--n_envs` or `--vector_env`; replication 0 draws exactly as
+the rollout callback does (so it reproduces the number logged in training). The table gives each replication's means over the N episodes and the
 mean and standard deviation (ddof 1) over the K replications.
 
 Sampling can differ from training: `--sampler ddim` runs a DDPM-trained model with the
@@ -21,8 +22,9 @@ DDIM schedule (the paper's DDIM rows; the trained noise schedule is carried over
 count (an adaptive solver such as dopri5 picks its own steps, so a step count needs
 `--solver` with a fixed-step one), `--timestep_spacing` picks DDPM/DDIM's timesteps
 (trailing, the default, or diffusers' leading), `--sampler_kwargs` sets any other
-sampling option. The noise of a call depends on its batch, so compare runs with the same
-`--n_envs`. Bad input is one line and exit code 2.
+sampling option. `--vector_env async` steps the envs in worker processes (and
+`--overlap` pipelines two halves of them with the policy). Bad input is one line and
+exit code 2.
 """
 
 from __future__ import annotations
@@ -52,9 +54,10 @@ TRAINED_OPTIONS = {
 METRICS = ("mean_max_score", "mean_final_score", "success_rate")
 
 
-def noise_seed(seed: int, replication: int) -> int | None:
-    """Seed of replication `replication`'s sampling noise; None: the callback's own stream."""
-    return None if replication == 0 else seed + 1_000_003 * replication
+def noise_seed(seed: int, replication: int) -> int:
+    """The engine's `noise_seed` of replication `replication`: 0 uses `seed`, as the rollout
+    callback does, so replication 0 reproduces the number logged in training."""
+    return seed if replication == 0 else seed + 1_000_003 * replication
 
 
 def _sampler_options(name: str) -> list[str]:
@@ -148,18 +151,6 @@ def configure_sampler(
     return notes
 
 
-class NoisePolicy:
-    """The policy as evaluate_policy calls it, with its sampling noise drawn from
-    `generator` (None: the global stream, which evaluate_policy seeds)."""
-
-    def __init__(self, policy, generator: torch.Generator | None = None):
-        self.policy, self.generator = policy, generator
-        self.n_obs_steps, self.n_action_steps = policy.n_obs_steps, policy.n_action_steps
-
-    def predict_action(self, obs):
-        return self.policy.predict_action(obs, generator=self.generator)
-
-
 def summarize(replications: list[dict[str, Any]]) -> dict[str, float]:
     """Mean, standard deviation (ddof 1; 0 for one replication), min and max over the
     replications of each metric's per-replication mean."""
@@ -202,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="runs of the same initial conditions with other sampling noise (default: 1)")
     parser.add_argument("--seed", type=int, default=100000, help="seed of the first episode (default: 100000)")
     parser.add_argument("--n_envs", type=int, default=1, help="envs stepped side by side (default: 1)")
+    parser.add_argument("--vector_env", choices=["sync", "async"], default="sync",
+                        help="sync: envs stepped in this process; async: one worker process per env (default: sync)")
+    parser.add_argument("--overlap", action="store_true",
+                        help="async only: step one half of the envs while the policy computes the other")
     parser.add_argument("--max_episode_steps", type=int, default=300, help="default: 300")
     parser.add_argument("--sampler", default=None, help="sample with this sampler (ddim for a DDPM model) (default: the policy's)")
     parser.add_argument("--solver", default=None, help="solver of the sampler, e.g. euler, rk4 (default: the policy's)")
@@ -235,6 +230,8 @@ def check_args(args: argparse.Namespace) -> dict:
                         ("--n_envs", args.n_envs), ("--max_episode_steps", args.max_episode_steps)):
         if value < 1:
             raise UserError(f"{flag} must be >= 1, got {value}")
+    if args.overlap and args.vector_env != "async":
+        raise UserError("--overlap pipelines async workers; add --vector_env async")
     if args.videos < 0:
         raise UserError(f"--videos must be >= 0, got {args.videos}")
     if args.num_inference_steps is not None and args.num_inference_steps < 1:
@@ -263,7 +260,8 @@ def check_args(args: argparse.Namespace) -> dict:
 
 
 def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replications: int, seed: int,
-                     n_envs: int, max_episode_steps: int, n_videos: int = 0, on_episode_end=None) -> dict[str, Any]:
+                     n_envs: int, max_episode_steps: int, n_videos: int = 0, on_episode_end=None,
+                     vector_env: str = "sync", overlap: bool = False) -> dict[str, Any]:
     """The protocol: `episodes` initial conditions x `replications` noise seeds; returns the
     summary (summarize), "replications" (each one's metrics and episodes) and "videos"."""
     from affordflow.envs.closed_loop import evaluate_policy
@@ -271,12 +269,11 @@ def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replicat
     runs, videos = [], []
     for replication in range(replications):
         seed_r = noise_seed(seed, replication)
-        generator = None if seed_r is None else torch.Generator().manual_seed(seed_r)
-        with torch.no_grad():
+        with torch.no_grad():  # each episode's noise: its own generator, from (seed_r, its seed)
             result = evaluate_policy(
-                NoisePolicy(policy, generator), env, env_kwargs, n_episodes=episodes, seed=seed, n_envs=n_envs,
+                policy, env, env_kwargs, n_episodes=episodes, seed=seed, n_envs=n_envs,
                 max_episode_steps=max_episode_steps, n_videos=n_videos if replication == 0 else 0,
-                on_episode_end=on_episode_end,
+                on_episode_end=on_episode_end, noise_seed=seed_r, vector_env=vector_env, overlap=overlap,
             )
         if replication == 0:
             videos = result["videos"]
@@ -332,6 +329,7 @@ def main(argv: list[str] | None = None) -> dict:
         result = run_replications(
             policy, args.env, env_kwargs, args.episodes, args.replications, args.seed, args.n_envs,
             args.max_episode_steps, n_videos=args.videos, on_episode_end=on_episode_end,
+            vector_env=args.vector_env, overlap=args.overlap,
         )
     seconds = time.perf_counter() - start
 
@@ -351,7 +349,7 @@ def main(argv: list[str] | None = None) -> dict:
         for column in ("replication", "noise seed", "mean max score", "mean final score", "success rate"):
             table.add_column(column, justify="right")
         for r in result["replications"]:
-            table.add_row(str(r["replication"]), "callback's" if r["noise_seed"] is None else str(r["noise_seed"]),
+            table.add_row(str(r["replication"]), str(r["noise_seed"]),
                           f"{r['mean_max_score']:.3f}", f"{r['mean_final_score']:.3f}", f"{r['success_rate']:.3f}")
         table.add_section()
         table.add_row("mean", "", f"{result['mean_max_score']:.3f}", f"{result['mean_final_score']:.3f}",

@@ -55,7 +55,8 @@ class NoisyTowardBlock:
     def predict_action(self, obs, generator=None):
         keypoints = torch.as_tensor(obs["keypoint"][:, -1]).reshape(-1, 9, 2)
         agent = torch.as_tensor(obs["agent_pos"][:, -1])
-        noise = torch.randn(agent.shape[0], 8, 2, generator=generator) * 40.0
+        # the engine passes one generator per row (each episode's own noise)
+        noise = torch.cat([torch.randn(1, 8, 2, generator=g) for g in generator]) * 40.0
         fraction = torch.linspace(1 / 8, 1, 8)[None, :, None]
         return agent[:, None] + fraction * (keypoints.mean(1) - agent)[:, None] + noise
 
@@ -78,7 +79,7 @@ def test_replications_share_initial_conditions_and_differ_in_noise():
     result = run_replications(policy, "pusht", {"init_range": "b"}, episodes=3, replications=3, seed=100000,
                               n_envs=2, max_episode_steps=24)
     runs = result["replications"]
-    assert [r["noise_seed"] for r in runs] == [None, noise_seed(100000, 1), noise_seed(100000, 2)]
+    assert [r["noise_seed"] for r in runs] == [100000, noise_seed(100000, 1), noise_seed(100000, 2)]
     assert all([e["seed"] for e in r["episodes"]] == [100000, 100001, 100002] for r in runs)
     scores = np.array([[e["max_score"] for e in r["episodes"]] for r in runs])
     assert len({tuple(row) for row in scores.round(6)}) == 3  # other noise, other outcomes
@@ -93,6 +94,10 @@ def test_replications_share_initial_conditions_and_differ_in_noise():
     again = run_replications(policy, "pusht", {"init_range": "b"}, episodes=3, replications=3, seed=100000,
                              n_envs=2, max_episode_steps=24)
     assert [r["mean_max_score"] for r in again["replications"]] == pytest.approx(list(means))  # repeatable
+    one_env = run_replications(policy, "pusht", {"init_range": "b"}, episodes=3, replications=3, seed=100000,
+                               n_envs=1, max_episode_steps=24)
+    # each episode's noise is its own: the result does not depend on how many envs run side by side
+    assert [r["mean_max_score"] for r in one_env["replications"]] == pytest.approx(list(means))
 
 
 def test_summary_of_one_replication_has_zero_std():
@@ -160,6 +165,8 @@ def test_adaptive_solver_needs_a_fixed_step_solver_for_a_step_count(ckpts, capsy
         ("flow", ["--env_kwargs", "[1]"], "must be a JSON object"),
         ("flow", ["--replications", "0"], "--replications must be >= 1"),
         ("flow", ["--episodes", "x"], "--episodes"),
+        ("flow", ["--overlap"], "add --vector_env async"),
+        ("flow", ["--vector_env", "threads"], "invalid choice: 'threads'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(ckpts, capsys, ckpt, extra, message):

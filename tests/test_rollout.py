@@ -241,13 +241,30 @@ def test_env_crash_is_a_failed_rollout_and_training_goes_on(tmp_path, monkeypatc
     assert trainer.current_epoch == 2 and len(policy.train_modes) == 4  # both epochs trained
     rows = _csv_rows(trainer)
     assert len(rows) == 2
-    for row in rows:
-        assert float(row["rollout/crashed"]) == 1 and float(row["rollout/success_rate"]) == 0
+    for row in rows:  # every episode failed in the simulator: failed episodes, not a crashed evaluation
+        assert float(row["rollout/n_errors"]) == 2 and float(row["rollout/crashed"]) == 0
+        assert float(row["rollout/success_rate"]) == 0 and float(row["rollout/mean_max_score"]) == 0
         assert float(row["rollout/best_mean_max_score"]) == 0
     captured = capsys.readouterr()
-    assert "simulated physics crash" in captured.err and "Traceback" in captured.err
-    assert "CRASHED" in captured.out
+    assert "simulated physics crash" in captured.out and "failed in the simulator" in captured.out
     assert policy.training
+
+
+def test_env_that_cannot_be_built_is_a_crashed_rollout_and_training_goes_on(tmp_path, monkeypatch, capsys):
+    def broken(self, *args, **kwargs):
+        raise RuntimeError("simulated missing simulator library")
+
+    callback = RolloutCallback("pusht", every_n_epochs=1, n_episodes=2, max_episode_steps=MAX_STEPS)
+    callback._action_dim = 2  # known, so only the evaluation's env build fails
+    monkeypatch.setattr(PushTEnv, "__init__", broken)
+    policy = TowardBlockPolicy()
+    trainer = _trainer(tmp_path, callback, max_epochs=1)
+    trainer.fit(policy, _loader())
+    assert trainer.current_epoch == 1
+    (row,) = _csv_rows(trainer)
+    assert float(row["rollout/crashed"]) == 1 and float(row["rollout/success_rate"]) == 0
+    captured = capsys.readouterr()
+    assert "simulated missing simulator library" in captured.err and "CRASHED" in captured.out
 
 
 class AlternatingPolicy(TowardBlockPolicy):

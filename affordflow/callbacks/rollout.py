@@ -3,16 +3,18 @@
 `RolloutCallback` calls `affordflow.envs.closed_loop.evaluate_policy` every N training
 epochs (and once at the end of training), logs `rollout/mean_max_score`,
 `rollout/best_mean_max_score` (the best so far in this run: the paper's max performance),
-`rollout/mean_final_score`, `rollout/success_rate`, `rollout/n_episodes` and
-`rollout/crashed` (and for kitchen `rollout/p1`..`p4`, the fraction of episodes with at
-least k tasks done), writes mp4s of the first episodes, and logs them to wandb when a
+`rollout/mean_final_score`, `rollout/success_rate`, `rollout/n_episodes`,
+`rollout/n_errors` (episodes the simulator crashed in) and `rollout/crashed` (and for
+kitchen `rollout/p1`..`p4`, the fraction of episodes with at least k tasks done), writes mp4s of the first episodes, and logs them to wandb when a
 WandbLogger is attached.
 
 Failures are told apart by where they are raised: the policy is handed to the engine
 wrapped in `PolicySide`, which turns any exception of `predict_action` (a missing key, a
 wrong shape: a config bug that every later rollout would repeat) into a `PolicyError`
-that fails the fit with its message; any other exception (the simulator crashed) is a
-failed rollout, logged as such, and training goes on.
+that fails the fit with its message. A simulator exception inside an episode makes that
+episode a failed one (score 0, counted in `rollout/n_errors`, its error printed; the engine
+rebuilds the env and goes on); any other exception (an env that cannot even be built) is a
+failed rollout (`rollout/crashed` = 1), and training goes on either way.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import torch
 from lightning.pytorch.loggers import WandbLogger
 
 from affordflow.callbacks.video import write_mp4
-from affordflow.envs.closed_loop import evaluate_policy
+from affordflow.envs.closed_loop import accepts_generator, evaluate_policy
 from affordflow.errors import UserError
 from affordflow.metrics.rollout import BestRolloutScore, RolloutScore
 from affordflow.registry import ENVS
@@ -47,10 +49,14 @@ class PolicySide:
     def __init__(self, policy, action_dim: int | None = None):
         self.policy, self.action_dim = policy, action_dim
         self.n_obs_steps, self.n_action_steps = policy.n_obs_steps, policy.n_action_steps
+        self._forward_generator = accepts_generator(policy)
 
-    def predict_action(self, obs):
+    def predict_action(self, obs, generator=None):
+        # the engine's per-episode generators reach a policy that takes them; any other
+        # policy draws from the global stream, which the engine seeds once per evaluation
+        kwargs = {"generator": generator} if generator is not None and self._forward_generator else {}
         try:
-            actions = self.policy.predict_action(obs)
+            actions = self.policy.predict_action(obs, **kwargs)
         except Exception as error:
             raise PolicyError(
                 f"the policy failed on the env's observations (a config bug, not a simulator crash): "
@@ -89,6 +95,9 @@ class RolloutCallback(pl.Callback):
         max_episode_steps: env steps before an episode is cut off.
         n_videos: how many of the first episodes to record.
         video_fps: frame rate of the saved videos.
+        vector_env: "sync" (envs stepped in this process) or "async" (one worker process
+            per env, see affordflow/envs/closed_loop.py).
+        overlap: with "async", step one half of the envs while the policy computes the other.
         run_at_fit_end: also evaluate when training ends, unless the last epoch
             was just evaluated.
     """
@@ -105,6 +114,8 @@ class RolloutCallback(pl.Callback):
         n_videos: int = 2,
         video_fps: int = 10,
         run_at_fit_end: bool = True,
+        vector_env: str = "sync",
+        overlap: bool = False,
     ):
         super().__init__()
         if every_n_epochs < 1:
@@ -116,6 +127,10 @@ class RolloutCallback(pl.Callback):
             )
         if n_videos < 0 or video_fps < 1:
             raise ValueError(f"n_videos must be >= 0 and video_fps >= 1, got {n_videos}, {video_fps}")
+        if vector_env not in ("sync", "async"):
+            raise ValueError(f"vector_env must be 'sync' or 'async', got {vector_env!r}")
+        if overlap and vector_env != "async":
+            raise ValueError("overlap pipelines async workers: set vector_env: async")
         ENVS.get(env)  # a misspelled env name fails at config time, not after the first epochs
         self.env = env
         self.env_kwargs = dict(env_kwargs or {})
@@ -127,6 +142,7 @@ class RolloutCallback(pl.Callback):
         self.n_videos = n_videos
         self.video_fps = video_fps
         self.run_at_fit_end = run_at_fit_end
+        self.vector_env, self.overlap = vector_env, overlap
         self.video_dir: Path | None = None
         self._last_evaluated_step = -1
         self.last_metrics: dict[str, float] = {}
@@ -198,13 +214,16 @@ class RolloutCallback(pl.Callback):
                     n_envs=self.n_envs,
                     max_episode_steps=self.max_episode_steps,
                     n_videos=self.n_videos,
+                    vector_env=self.vector_env,
+                    overlap=self.overlap,
                 )
         except PolicyError as error:
             raise PolicyError(f"rollout epoch {epoch} on {self.env}: {error}") from error.__cause__
         except Exception:
             traceback.print_exc()
             print(f"rollout epoch {epoch}: {self.env} CRASHED (traceback above); logged as a failed rollout")
-            metrics = {"mean_max_score": 0.0, "mean_final_score": 0.0, "success_rate": 0.0, "n_episodes": 0.0}
+            metrics = {"mean_max_score": 0.0, "mean_final_score": 0.0, "success_rate": 0.0, "n_episodes": 0.0,
+                       "n_errors": 0.0}
             self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()} | {METRIC_PREFIX + "crashed": 1.0}
             self.last_metrics[METRIC_PREFIX + "best_mean_max_score"] = self._best_or(0.0)
             return dict(self.last_metrics)
@@ -222,7 +241,12 @@ class RolloutCallback(pl.Callback):
             metrics.update(completion_rates([e["max_score"] for e in result["episodes"]], n_success))
         self.best.update(metrics["mean_max_score"])
         metrics["best_mean_max_score"] = self._best_or(0.0)
+        metrics["n_errors"] = float(result["n_errors"])
         metrics["crashed"] = 0.0
+        for episode in result["episodes"]:
+            if "error" in episode:
+                print(f"rollout epoch {epoch}: episode {episode['episode']} (seed {episode['seed']}) failed in the "
+                      f"simulator, counted as a failed episode: {episode['error']}")
         self.last_metrics = {METRIC_PREFIX + k: v for k, v in metrics.items()}
         try:
             paths = self._save_videos(trainer, epoch, result["videos"])

@@ -82,7 +82,7 @@ def _error_text(error: BaseException) -> str:
     return f"{type(error).__name__}: {error}"
 
 
-def _takes_generator(policy: Any) -> bool:
+def accepts_generator(policy: Any) -> bool:
     try:
         params = inspect.signature(policy.predict_action).parameters
     except (TypeError, ValueError):
@@ -344,7 +344,7 @@ def evaluate_policy(
     ENVS.get(env_name)  # unknown name: error listing the valid ones, before any env is built
     n_envs = min(n_envs, n_episodes)
     noise_seed = seed if noise_seed is None else noise_seed
-    per_row_noise = _takes_generator(policy)
+    per_row_noise = accepts_generator(policy)
     factory = _EnvFactory(env_name, env_kwargs, int(policy.n_obs_steps), int(policy.n_action_steps), max_episode_steps)
 
     episodes: list[dict[str, Any] | None] = [None] * n_episodes
