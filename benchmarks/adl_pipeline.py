@@ -56,9 +56,8 @@ def affordance_data(ckpt: Path) -> dict:
         if config.is_file():
             data = dict(yaml.safe_load(config.read_text())["data"]["init_args"])
             if data.get("data_dir") and not Path(data["data_dir"]).is_absolute():
-                # relative to where that run was started: the folder holding outputs/<run>/version_N
-                started_in = ckpt.parents[4] if len(ckpt.parents) > 4 else Path.cwd()
-                for base in (started_in, Path.cwd()):
+                # relative to where that run was started: a folder above its outputs/, or here
+                for base in (*ckpt.parents, Path.cwd()):
                     if (base / data["data_dir"]).is_dir():
                         data["data_dir"] = str((base / data["data_dir"]).resolve())
                         break
