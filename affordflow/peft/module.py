@@ -19,7 +19,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from affordflow.peft.backbones import create_vit
 from affordflow.peft.base import AffordanceFeatures
 from affordflow.peft.decoder import HeatmapDecoder
-from affordflow.peft.text import create_text_tower
+from affordflow.peft.text import create_text_tower, tag_uses_quick_gelu
 from affordflow.metrics.heatmap import heatmap_metrics, heatmap_mse
 from affordflow.registry import AFFORDANCE_METHODS
 
@@ -54,6 +54,7 @@ class AffordanceModule(L.LightningModule):
         text_name: str = "ViT-B-16",
         text_pretrained_tag: str | None = "openai",
         text_checkpoint: str | None = None,
+        text_quick_gelu: bool | None = None,
         image_size: int = 224,
         patch_size: int | None = None,
         vit_width: int | None = None,
@@ -81,6 +82,10 @@ class AffordanceModule(L.LightningModule):
             pretrained: download weights by name (vit_name, text_pretrained_tag) unless a local
                 checkpoint file is given; false = random init (tests).
             vit_checkpoint / text_checkpoint: local .pth/.safetensors files (always loaded when set).
+            text_quick_gelu: the CLIP text layers' activation: true = QuickGELU (what OpenAI's
+                CLIP weights were trained with), false = GELU, None = what `text_pretrained_tag`
+                implies when pretrained weights are used (GELU for random weights). Checkpoints
+                store the resolved value, so a reload builds the same architecture offline.
             image_size: square input size; filled from the datamodule by `python -m affordflow.fit`.
             decoder_memory: 'all' (prompt/text + image tokens) or 'image' (image tokens only).
             warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
@@ -100,9 +105,14 @@ class AffordanceModule(L.LightningModule):
         vit = create_vit(vit_name, pretrained=pretrained, checkpoint=vit_checkpoint, image_size=image_size,
                          width=sizes["vit_width"], depth=sizes["vit_depth"], heads=sizes["vit_heads"],
                          patch_size=patch_size)
+        if text_quick_gelu is None:
+            text_quick_gelu = tag_uses_quick_gelu(text_name, text_pretrained_tag) if pretrained else False
+        # the resolved activation is part of the architecture: on_save_checkpoint stores it
+        self.text_quick_gelu = bool(text_quick_gelu)
         text = create_text_tower(text_name, pretrained_tag=text_pretrained_tag if pretrained else None,
                                  checkpoint=text_checkpoint, width=sizes["text_width"],
-                                 layers=sizes["text_layers"], heads=sizes["text_heads"])
+                                 layers=sizes["text_layers"], heads=sizes["text_heads"],
+                                 quick_gelu=self.text_quick_gelu)
         self.method = AFFORDANCE_METHODS.build(method, method_kwargs, vit=vit, text=text)
         grid = vit.patch_embed.grid_size
         if grid[0] != grid[1]:
@@ -188,7 +198,9 @@ class AffordanceModule(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        # the state dict holds every weight: reloading must not download or need the original files
+        # the state dict holds every weight: reloading must not download or need the original
+        # files, but must build the same architecture (the text activation followed the tag)
         hparams = checkpoint.get("hyper_parameters")
         if hparams is not None:
-            hparams.update(pretrained=False, vit_checkpoint=None, text_checkpoint=None)
+            hparams.update(pretrained=False, vit_checkpoint=None, text_checkpoint=None,
+                           text_quick_gelu=self.text_quick_gelu)

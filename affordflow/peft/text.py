@@ -120,6 +120,14 @@ class CLIPTextLayers(nn.Module):
         self.load_state_dict({k: ours[k] for k in expected})
 
 
+def tag_uses_quick_gelu(model_name: str, pretrained_tag: str | None) -> bool:
+    """Whether open_clip's weights `model_name`/`pretrained_tag` need QuickGELU (read from
+    open_clip's tables, no download): true for OpenAI's CLIP weights."""
+    if not pretrained_tag or open_clip.get_model_config(model_name) is None:
+        return False
+    return bool(open_clip.get_pretrained_cfg(model_name, pretrained_tag).get("quick_gelu", False))
+
+
 def create_text_tower(
     model_name: str = "ViT-B-16",
     pretrained_tag: str | None = None,
@@ -134,8 +142,7 @@ def create_text_tower(
     quick_gelu=None follows the tag (OpenAI's CLIP weights were trained with QuickGELU).
     """
     if quick_gelu is None:
-        tag_cfg = open_clip.get_pretrained_cfg(model_name, pretrained_tag) if pretrained_tag else {}
-        quick_gelu = bool(tag_cfg.get("quick_gelu", False))
+        quick_gelu = tag_uses_quick_gelu(model_name, pretrained_tag)
     text = CLIPTextLayers(model_name, width=width, layers=layers, heads=heads, quick_gelu=quick_gelu)
     if checkpoint is not None:
         text.load_clip_state_dict(load_state_dict_file(checkpoint), str(checkpoint))
