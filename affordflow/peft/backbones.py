@@ -72,13 +72,38 @@ def load_state_dict_file(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     return {k.removeprefix("module."): v for k, v in state.items()}
 
 
+# where a ViT's weights sit in affordflow's own Lightning checkpoints (.ckpt): the encoder of
+# an MAE pretraining run (affordflow.pretrain.MAEPretrainModule), the backbone of an affordance model
+_CKPT_VIT_PREFIXES = ("encoder.", "method.vit.")
+
+
+def vit_state_from_lightning_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """The ViT weights of an affordflow `.ckpt` (MAE pretraining or affordance model)."""
+    from affordflow.checkpoints import read_checkpoint
+
+    state = read_checkpoint(path)["state_dict"]
+    for prefix in _CKPT_VIT_PREFIXES:
+        found = {k.removeprefix(prefix): v for k, v in state.items() if k.startswith(prefix)}
+        if found:
+            return found
+    raise ValueError(
+        f"{str(path)!r} holds no ViT weights (no keys under {', '.join(_CKPT_VIT_PREFIXES)}); pass the "
+        "checkpoint of an MAE pretraining run (configs/affordance_cpu/mae_pretrain.yaml) or a .pth/.safetensors file"
+    )
+
+
 def load_vit_checkpoint(vit: VisionTransformer, path: str | os.PathLike) -> None:
-    """Load encoder weights from a local file into `vit`; every encoder weight must be present."""
-    state = {
-        k: v
-        for k, v in load_state_dict_file(path).items()
-        if not k.startswith(_MAE_DECODER_PREFIXES + _HEAD_PREFIXES)
-    }
+    """Load encoder weights from a local file into `vit`; every encoder weight must be present.
+
+    The file is a `.pth`/`.safetensors` state dict (e.g. MAE's released weights) or an
+    affordflow `.ckpt` (an MAE pretraining run's encoder, or an affordance model's ViT)."""
+    if str(path).endswith(".ckpt"):
+        if not Path(path).expanduser().is_file():
+            raise FileNotFoundError(f"checkpoint file {str(path)!r} does not exist")
+        loaded = vit_state_from_lightning_checkpoint(Path(path).expanduser())
+    else:
+        loaded = load_state_dict_file(path)
+    state = {k: v for k, v in loaded.items() if not k.startswith(_MAE_DECODER_PREFIXES + _HEAD_PREFIXES)}
     expected = vit.state_dict()
     missing = sorted(k for k in expected if k not in state and not k.startswith(_HEAD_PREFIXES))
     unexpected = sorted(k for k in state if k not in expected)
