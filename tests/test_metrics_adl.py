@@ -77,3 +77,47 @@ def test_trajectory_error_metric_aggregates_exactly_over_batches():
         stop = {0: 3, 3: 7, 7: 10}[start]
         metric.update(prediction[start:stop], target[start:stop])
     torch.testing.assert_close(metric.compute(), trajectory_error(prediction, target, "3d"))
+
+
+def test_metric_classes_aggregate_to_the_whole_set():
+    from affordflow.metrics.heatmap import CentreError, HeatmapMSE, batch_centre_error
+
+    rng = np.random.default_rng(0)
+    centres = [rng.uniform(8, 56, size=(3, 2)) for _ in range(5)]
+    counts = torch.tensor([1, 2, 3, 2, 1])
+    targets = torch.from_numpy(np.stack([blobs(*c[:n]) for c, n in zip(centres, counts.tolist())])).float()
+    predictions = torch.from_numpy(np.stack([blobs(*(c[:n] + rng.normal(0, 3, (n, 2))))
+                                             for c, n in zip(centres, counts.tolist())])).float()
+    parts_uv = torch.from_numpy(np.stack(centres)).float()
+    mse, centre, peaks = HeatmapMSE(), CentreError(), CentreError()
+    for chunk in (slice(0, 2), slice(2, 3), slice(3, 5)):  # unequal batches
+        mse.update(predictions[chunk], targets[chunk])
+        centre.update(predictions[chunk], targets[chunk], parts_uv[chunk], counts[chunk])
+        peaks.update(predictions[chunk], targets[chunk])
+    assert mse.compute() == pytest.approx(float(heatmap_mse(predictions, targets)), rel=1e-6)
+    whole = batch_centre_error(predictions, parts_uv, counts).mean()
+    assert centre.compute() == pytest.approx(float(whole), rel=1e-6)
+    assert centre.compute() > 0.5  # the predictions are shifted: a real, non-zero error
+    assert peaks.compute() == pytest.approx(float(heatmap_metrics(predictions, targets)["centre_error_px"]), rel=1e-6)
+    capped = CentreError(max_per_batch=1)
+    capped.update(predictions, targets, parts_uv, counts)
+    assert capped.compute() == pytest.approx(float(batch_centre_error(predictions[:1], parts_uv[:1], counts[:1])[0]))
+    with pytest.raises(ValueError, match="shapes differ"):
+        HeatmapMSE().update(predictions, targets[:, :10])
+
+
+def test_module_validation_and_test_use_the_metrics():
+    from affordflow.peft import AffordanceModule
+
+    torch.manual_seed(0)
+    model = AffordanceModule(method="pt_deep", model_size="tiny", pretrained=False, image_size=32, patch_size=8,
+                             centre_error_per_batch=0)
+    assert model.val_centre_error is None  # 0 turns the per-batch centre error off in validation
+    batch = {"image": torch.rand(2, 3, 32, 32), "text": ["hang the towel", "comb the hair"],
+             "heatmap": torch.rand(2, 32, 32), "parts_uv": torch.tensor([[[10.0, 12.0]] * 3] * 2),
+             "n_parts": torch.tensor([1, 2])}
+    with torch.no_grad():
+        out = model.test_step(batch, 0)
+    assert model.test_heatmap_mse.compute() == pytest.approx(float(heatmap_mse(out["prediction"], batch["heatmap"])))
+    assert model.test_centre_error.count == 2
+    assert out["embedding"].shape == (2, 64)

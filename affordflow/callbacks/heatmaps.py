@@ -3,7 +3,8 @@
 At the end of a validation epoch (every `every_n_epochs`) the callback writes
 `<log dir>/affordance_media/overlays_epoch{E}.png` (a few validation images, ground truth
 and prediction side by side) and `tsne_epoch{E}.png` (t-SNE of the mean pre-decoder
-token, one colour per task, as in the paper's t-SNE figure). With a WandbLogger attached
+image-patch token, one colour per task, as in the paper's t-SNE figure; prompt and text
+tokens are left out, since they would separate the tasks whatever the ViT learned). With a WandbLogger attached
 both go to wandb as images too. Works with `AffordanceModule.validation_step`, whose
 output holds "prediction" (B, S, S) and "embedding" (B, D).
 """
@@ -129,7 +130,7 @@ class AffordanceHeatmapCallback(L.Callback):
             chosen = task_ids == task_id
             ax.scatter(points[chosen, 0], points[chosen, 1], s=12, color=colours(index % 10),
                        label=self._texts_by_task.get(task_id, str(task_id)))
-        ax.set_title("t-SNE of pre-decoder embeddings")
+        ax.set_title("t-SNE of pre-decoder image-token embeddings")
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
         fig.tight_layout()
         fig.savefig(path, dpi=100)

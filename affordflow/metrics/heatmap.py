@@ -5,6 +5,9 @@ a Gaussian mixture with as many components as the task has labelled parts, match
 component means to the ground-truth part centres with the Hungarian algorithm and
 average the matched distances. Pixel coordinates are continuous (u = column, v = row),
 pixel (i, j) centred at (j + 0.5, i + 0.5), the convention of the ADL data.
+
+`HeatmapMSE` and `CentreError` are the same measures as torchmetrics Metrics (exact over
+batches and DDP ranks); AffordanceModule's validation and test use them.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
+from torchmetrics import Metric
 
 GMM_SAMPLES = 2000  # pixels drawn from the heatmap density for one fit
 BACKGROUND_FLOOR = 0.1  # values below this fraction of the map's maximum count as background
@@ -105,3 +109,63 @@ def heatmap_metrics(
     if len(errors):
         metrics["centre_error_px"] = errors.mean()
     return metrics
+
+
+class HeatmapMSE(Metric):
+    """Mean squared error over every pixel of every map seen, as a torchmetrics Metric: the
+    sums are states reduced by addition, so the value equals `heatmap_mse` of the whole set
+    across batches and DDP ranks."""
+
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(self, prediction: torch.Tensor, target: torch.Tensor) -> None:
+        if prediction.shape != target.shape:
+            raise ValueError(f"prediction {tuple(prediction.shape)} and target {tuple(target.shape)} shapes differ")
+        self.total += (prediction.detach().double() - target.detach().double()).pow(2).sum().to(self.total)
+        self.count += target.numel()
+
+    def compute(self) -> torch.Tensor:
+        return (self.total / self.count.clamp_min(1)).float()
+
+
+class CentreError(Metric):
+    """Mean GMM centre error (pixels) over every map seen, as a torchmetrics Metric.
+
+    Ground-truth centres are `parts_uv`/`n_parts` when given (the ADL batch has them), else
+    the peaks of each target map (maps without a peak are skipped). `max_per_batch` (None =
+    all) fits only the first that-many maps of each update, because every map costs a
+    mixture fit on the CPU."""
+
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, max_per_batch: int | None = None, **kwargs):
+        super().__init__(**kwargs)
+        if max_per_batch is not None and max_per_batch < 1:
+            raise ValueError(f"max_per_batch must be >= 1 or None (all maps), got {max_per_batch}")
+        self.max_per_batch = max_per_batch
+        self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(self, prediction: torch.Tensor, target: torch.Tensor | None = None,
+               parts_uv: torch.Tensor | None = None, n_parts: torch.Tensor | None = None) -> None:
+        n = len(prediction) if self.max_per_batch is None else min(self.max_per_batch, len(prediction))
+        if parts_uv is not None and n_parts is not None:
+            errors = batch_centre_error(prediction[:n], parts_uv[:n], n_parts[:n])
+        elif target is not None:
+            maps, targets = prediction[:n].detach().float().cpu().numpy(), target[:n].detach().float().cpu().numpy()
+            per_map = [(m, heatmap_peaks(t)) for m, t in zip(maps, targets)]
+            errors = torch.tensor([centre_error(m, c) for m, c in per_map if len(c)], dtype=torch.float64)
+        else:
+            raise ValueError("CentreError.update needs the part centres (parts_uv, n_parts) or the target maps")
+        self.total += errors.double().sum().to(self.total)
+        self.count += len(errors)
+
+    def compute(self) -> torch.Tensor:
+        return (self.total / self.count.clamp_min(1)).float()

@@ -20,7 +20,7 @@ from affordflow.peft.backbones import create_vit
 from affordflow.peft.base import AffordanceFeatures
 from affordflow.peft.decoder import HeatmapDecoder
 from affordflow.peft.text import create_text_tower, tag_uses_quick_gelu
-from affordflow.metrics.heatmap import heatmap_metrics, heatmap_mse
+from affordflow.metrics.heatmap import CentreError, HeatmapMSE
 from affordflow.registry import AFFORDANCE_METHODS
 
 # None = keep the named models' own sizes (ViT-B/16 768x12, CLIP text 512x12)
@@ -128,6 +128,11 @@ class AffordanceModule(L.LightningModule):
             width=sizes["decoder_width"], heads=sizes["decoder_heads"], ffn_width=sizes["decoder_ffn"],
             memory=decoder_memory,
         )
+        # epoch metrics, exact over batches and ranks (test_* are filled by trainer.test)
+        per_batch = centre_error_per_batch if centre_error_per_batch > 0 else None
+        self.val_heatmap_mse, self.test_heatmap_mse = HeatmapMSE(), HeatmapMSE()
+        self.val_centre_error = CentreError(max_per_batch=per_batch) if per_batch else None
+        self.test_centre_error = CentreError()
 
     # ---- model ---------------------------------------------------------------------------
     def features(self, images: torch.Tensor, texts: list[str]) -> AffordanceFeatures:
@@ -155,8 +160,10 @@ class AffordanceModule(L.LightningModule):
 
     @staticmethod
     def pooled_embedding(features: AffordanceFeatures) -> torch.Tensor:
-        """Mean of the pre-decoder sequence: what the t-SNE callback plots."""
-        return features.tokens.float().mean(dim=1)
+        """Mean of the pre-decoder image-patch tokens: what the t-SNE callback plots. Prompt and
+        text tokens are left out: they differ by task whatever the ViT learned, so including
+        them would make the plot cluster by task by construction."""
+        return features.image_tokens.float().mean(dim=1)
 
     # ---- training --------------------------------------------------------------------------
     def on_fit_start(self) -> None:
@@ -171,19 +178,27 @@ class AffordanceModule(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["text"]))
         return loss
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+    def _evaluate(self, batch: dict[str, Any], stage: str) -> dict[str, torch.Tensor]:
         features = self.features(batch["image"], batch["text"])
         prediction = self.decoder(features).float()
         target = batch["heatmap"].float()
         batch_size = len(batch["text"])
-        self.log("val/heatmap_mse", heatmap_mse(prediction, target), prog_bar=True, batch_size=batch_size)
-        count = min(self.hparams.centre_error_per_batch, batch_size)
-        if count > 0:
-            parts = {k: batch[k][:count] for k in ("parts_uv", "n_parts") if k in batch}
-            centre = heatmap_metrics(prediction[:count], target[:count], **parts).get("centre_error_px")
-            if centre is not None:
-                self.log("val/centre_error_px", centre, batch_size=count)
+        mse, centre = getattr(self, f"{stage}_heatmap_mse"), getattr(self, f"{stage}_centre_error")
+        mse.update(prediction, target)
+        self.log(f"{stage}/heatmap_mse", mse, prog_bar=True, batch_size=batch_size)
+        if centre is not None:
+            parts = {k: batch[k] for k in ("parts_uv", "n_parts") if k in batch}
+            centre.update(prediction, target, **parts)
+            self.log(f"{stage}/centre_error_px", centre, batch_size=batch_size)
         return {"prediction": prediction, "embedding": self.pooled_embedding(features)}
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Heatmap MSE of every map and the centre error of the first centre_error_per_batch."""
+        return self._evaluate(batch, "val")
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Heatmap MSE and centre error of every map (`trainer.test`)."""
+        return self._evaluate(batch, "test")
 
     def configure_optimizers(self):
         parameters = [p for p in self.parameters() if p.requires_grad]
