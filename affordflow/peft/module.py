@@ -49,6 +49,7 @@ class AffordanceModule(L.LightningModule):
         method_kwargs: dict | None = None,
         model_size: str = "base",
         pretrained: bool = True,
+        vit_pretrained: bool | None = None,
         vit_name: str = "vit_base_patch16_224.mae",
         vit_checkpoint: str | None = None,
         text_name: str = "ViT-B-16",
@@ -81,6 +82,8 @@ class AffordanceModule(L.LightningModule):
             model_size: 'base' (ViT-B/16 + CLIP ViT-B-16 text) or 'tiny' (test widths).
             pretrained: download weights by name (vit_name, text_pretrained_tag) unless a local
                 checkpoint file is given; false = random init (tests).
+            vit_pretrained: the ViT's own switch (None = `pretrained`); false with pretrained
+                text keeps a random ViT (the random-backbone ablation, no download).
             vit_checkpoint / text_checkpoint: local .pth/.safetensors files (always loaded when set).
             text_quick_gelu: the CLIP text layers' activation: true = QuickGELU (what OpenAI's
                 CLIP weights were trained with), false = GELU, None = what `text_pretrained_tag`
@@ -102,7 +105,7 @@ class AffordanceModule(L.LightningModule):
                         decoder_heads=decoder_heads, decoder_ffn=decoder_ffn)
         sizes = {k: (v if v is not None else MODEL_SIZES[model_size][k]) for k, v in explicit.items()}
 
-        vit = create_vit(vit_name, pretrained=pretrained, checkpoint=vit_checkpoint, image_size=image_size,
+        vit = create_vit(vit_name, pretrained=pretrained if vit_pretrained is None else vit_pretrained, checkpoint=vit_checkpoint, image_size=image_size,
                          width=sizes["vit_width"], depth=sizes["vit_depth"], heads=sizes["vit_heads"],
                          patch_size=patch_size)
         if text_quick_gelu is None:
@@ -217,5 +220,5 @@ class AffordanceModule(L.LightningModule):
         # files, but must build the same architecture (the text activation followed the tag)
         hparams = checkpoint.get("hyper_parameters")
         if hparams is not None:
-            hparams.update(pretrained=False, vit_checkpoint=None, text_checkpoint=None,
+            hparams.update(pretrained=False, vit_pretrained=False, vit_checkpoint=None, text_checkpoint=None,
                            text_quick_gelu=self.text_quick_gelu)
