@@ -1,4 +1,4 @@
-# MAE self-supervised pretraining of a small ViT (width 192, 6 layers, 3 heads, 8-px patches,
+# MAE self-supervised pretraining of a small ViT (width 192, 6 layers, 3 heads, 16-px patches,
 # 128 px) on generated ADL renders (training scenes only: the affordance split), so the CPU
 # affordance configs can prompt-tune a frozen *pretrained* backbone offline. Generate the data
 # first (~75 s):  python -m affordflow.sim.adl generate --scenes 1200 --out data/adl_1200_128 --seed 0 --image-size 128
@@ -10,7 +10,7 @@ model:
   class_path: affordflow.pretrain.MAEPretrainModule
   init_args:
     vit_name: vit_base_patch16_224.mae  # architecture family only; weights are random
-    patch_size: 8
+    patch_size: 16
     vit_width: 192
     vit_depth: 6
     vit_heads: 3
