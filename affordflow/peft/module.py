@@ -19,8 +19,8 @@ from lightning.pytorch.utilities import rank_zero_info
 from affordflow.peft.backbones import create_vit
 from affordflow.peft.base import AffordanceFeatures
 from affordflow.peft.decoder import HeatmapDecoder
-from affordflow.peft.text import create_text_tower
-from affordflow.metrics.heatmap import heatmap_metrics, heatmap_mse
+from affordflow.peft.text import create_text_tower, tag_uses_quick_gelu
+from affordflow.metrics.heatmap import CentreError, HeatmapMSE
 from affordflow.registry import AFFORDANCE_METHODS
 
 # None = keep the named models' own sizes (ViT-B/16 768x12, CLIP text 512x12)
@@ -49,11 +49,13 @@ class AffordanceModule(L.LightningModule):
         method_kwargs: dict | None = None,
         model_size: str = "base",
         pretrained: bool = True,
+        vit_pretrained: bool | None = None,
         vit_name: str = "vit_base_patch16_224.mae",
         vit_checkpoint: str | None = None,
         text_name: str = "ViT-B-16",
         text_pretrained_tag: str | None = "openai",
         text_checkpoint: str | None = None,
+        text_quick_gelu: bool | None = None,
         image_size: int = 224,
         patch_size: int | None = None,
         vit_width: int | None = None,
@@ -80,7 +82,13 @@ class AffordanceModule(L.LightningModule):
             model_size: 'base' (ViT-B/16 + CLIP ViT-B-16 text) or 'tiny' (test widths).
             pretrained: download weights by name (vit_name, text_pretrained_tag) unless a local
                 checkpoint file is given; false = random init (tests).
+            vit_pretrained: the ViT's own switch (None = `pretrained`); false with pretrained
+                text keeps a random ViT (the random-backbone ablation, no download).
             vit_checkpoint / text_checkpoint: local .pth/.safetensors files (always loaded when set).
+            text_quick_gelu: the CLIP text layers' activation: true = QuickGELU (what OpenAI's
+                CLIP weights were trained with), false = GELU, None = what `text_pretrained_tag`
+                implies when pretrained weights are used (GELU for random weights). Checkpoints
+                store the resolved value, so a reload builds the same architecture offline.
             image_size: square input size; filled from the datamodule by `python -m affordflow.fit`.
             decoder_memory: 'all' (prompt/text + image tokens) or 'image' (image tokens only).
             warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
@@ -97,12 +105,17 @@ class AffordanceModule(L.LightningModule):
                         decoder_heads=decoder_heads, decoder_ffn=decoder_ffn)
         sizes = {k: (v if v is not None else MODEL_SIZES[model_size][k]) for k, v in explicit.items()}
 
-        vit = create_vit(vit_name, pretrained=pretrained, checkpoint=vit_checkpoint, image_size=image_size,
+        vit = create_vit(vit_name, pretrained=pretrained if vit_pretrained is None else vit_pretrained, checkpoint=vit_checkpoint, image_size=image_size,
                          width=sizes["vit_width"], depth=sizes["vit_depth"], heads=sizes["vit_heads"],
                          patch_size=patch_size)
+        if text_quick_gelu is None:
+            text_quick_gelu = tag_uses_quick_gelu(text_name, text_pretrained_tag) if pretrained else False
+        # the resolved activation is part of the architecture: on_save_checkpoint stores it
+        self.text_quick_gelu = bool(text_quick_gelu)
         text = create_text_tower(text_name, pretrained_tag=text_pretrained_tag if pretrained else None,
                                  checkpoint=text_checkpoint, width=sizes["text_width"],
-                                 layers=sizes["text_layers"], heads=sizes["text_heads"])
+                                 layers=sizes["text_layers"], heads=sizes["text_heads"],
+                                 quick_gelu=self.text_quick_gelu)
         self.method = AFFORDANCE_METHODS.build(method, method_kwargs, vit=vit, text=text)
         grid = vit.patch_embed.grid_size
         if grid[0] != grid[1]:
@@ -118,6 +131,11 @@ class AffordanceModule(L.LightningModule):
             width=sizes["decoder_width"], heads=sizes["decoder_heads"], ffn_width=sizes["decoder_ffn"],
             memory=decoder_memory,
         )
+        # epoch metrics, exact over batches and ranks (test_* are filled by trainer.test)
+        per_batch = centre_error_per_batch if centre_error_per_batch > 0 else None
+        self.val_heatmap_mse, self.test_heatmap_mse = HeatmapMSE(), HeatmapMSE()
+        self.val_centre_error = CentreError(max_per_batch=per_batch) if per_batch else None
+        self.test_centre_error = CentreError()
 
     # ---- model ---------------------------------------------------------------------------
     def features(self, images: torch.Tensor, texts: list[str]) -> AffordanceFeatures:
@@ -145,8 +163,10 @@ class AffordanceModule(L.LightningModule):
 
     @staticmethod
     def pooled_embedding(features: AffordanceFeatures) -> torch.Tensor:
-        """Mean of the pre-decoder sequence: what the t-SNE callback plots."""
-        return features.tokens.float().mean(dim=1)
+        """Mean of the pre-decoder image-patch tokens: what the t-SNE callback plots. Prompt and
+        text tokens are left out: they differ by task whatever the ViT learned, so including
+        them would make the plot cluster by task by construction."""
+        return features.image_tokens.float().mean(dim=1)
 
     # ---- training --------------------------------------------------------------------------
     def on_fit_start(self) -> None:
@@ -161,19 +181,27 @@ class AffordanceModule(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["text"]))
         return loss
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+    def _evaluate(self, batch: dict[str, Any], stage: str) -> dict[str, torch.Tensor]:
         features = self.features(batch["image"], batch["text"])
         prediction = self.decoder(features).float()
         target = batch["heatmap"].float()
         batch_size = len(batch["text"])
-        self.log("val/heatmap_mse", heatmap_mse(prediction, target), prog_bar=True, batch_size=batch_size)
-        count = min(self.hparams.centre_error_per_batch, batch_size)
-        if count > 0:
-            parts = {k: batch[k][:count] for k in ("parts_uv", "n_parts") if k in batch}
-            centre = heatmap_metrics(prediction[:count], target[:count], **parts).get("centre_error_px")
-            if centre is not None:
-                self.log("val/centre_error_px", centre, batch_size=count)
+        mse, centre = getattr(self, f"{stage}_heatmap_mse"), getattr(self, f"{stage}_centre_error")
+        mse.update(prediction, target)
+        self.log(f"{stage}/heatmap_mse", mse, prog_bar=True, batch_size=batch_size)
+        if centre is not None:
+            parts = {k: batch[k] for k in ("parts_uv", "n_parts") if k in batch}
+            centre.update(prediction, target, **parts)
+            self.log(f"{stage}/centre_error_px", centre, batch_size=batch_size)
         return {"prediction": prediction, "embedding": self.pooled_embedding(features)}
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Heatmap MSE of every map and the centre error of the first centre_error_per_batch."""
+        return self._evaluate(batch, "val")
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Heatmap MSE and centre error of every map (`trainer.test`)."""
+        return self._evaluate(batch, "test")
 
     def configure_optimizers(self):
         parameters = [p for p in self.parameters() if p.requires_grad]
@@ -188,7 +216,9 @@ class AffordanceModule(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        # the state dict holds every weight: reloading must not download or need the original files
+        # the state dict holds every weight: reloading must not download or need the original
+        # files, but must build the same architecture (the text activation followed the tag)
         hparams = checkpoint.get("hyper_parameters")
         if hparams is not None:
-            hparams.update(pretrained=False, vit_checkpoint=None, text_checkpoint=None)
+            hparams.update(pretrained=False, vit_pretrained=False, vit_checkpoint=None, text_checkpoint=None,
+                           text_quick_gelu=self.text_quick_gelu)
