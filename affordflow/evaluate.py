@@ -180,6 +180,7 @@ def parse_init_range(text: str | None):
 
 def build_parser() -> argparse.ArgumentParser:
     from affordflow.errors import ArgumentParser  # a bad command line is one line, exit 2
+    from affordflow.envs.closed_loop import VECTOR_ENVS
 
     parser = ArgumentParser(prog="python -m affordflow.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--ckpt", required=True, type=Path, help="policy checkpoint (.ckpt)")
@@ -193,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="runs of the same initial conditions with other sampling noise (default: 1)")
     parser.add_argument("--seed", type=int, default=100000, help="seed of the first episode (default: 100000)")
     parser.add_argument("--n_envs", type=int, default=1, help="envs stepped side by side (default: 1)")
-    parser.add_argument("--vector_env", choices=["sync", "async"], default="sync",
+    parser.add_argument("--vector_env", choices=VECTOR_ENVS, default="sync",
                         help="sync: envs stepped in this process; async: one worker process per env (default: sync)")
     parser.add_argument("--overlap", action="store_true",
                         help="async only: step one half of the envs while the policy computes the other")

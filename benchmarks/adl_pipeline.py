@@ -28,6 +28,7 @@ import os
 import subprocess
 import sys
 import time
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
@@ -127,8 +128,6 @@ def validation_data(ckpt: Path, heatmap_source: str | None):
 def trajectory_error(policy, datamodule, steps: int | None, max_batches: int | None = None) -> float:
     """Mean per-waypoint error over the held-out scenes (the first `max_batches` batches
     of them when given: the loader is not shuffled, so every row sees the same items)."""
-    from itertools import islice
-
     from affordflow.metrics.trajectory import TrajectoryError
 
     metric = TrajectoryError(datamodule.trajectory_space)

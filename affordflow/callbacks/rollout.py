@@ -30,7 +30,7 @@ import torch
 from lightning.pytorch.loggers import WandbLogger
 
 from affordflow.callbacks.video import write_mp4
-from affordflow.envs.closed_loop import accepts_generator, evaluate_policy
+from affordflow.envs.closed_loop import VECTOR_ENVS, accepts_generator, evaluate_policy
 from affordflow.errors import UserError
 from affordflow.metrics.rollout import BestRolloutScore, RolloutScore
 from affordflow.registry import ENVS
@@ -127,8 +127,8 @@ class RolloutCallback(pl.Callback):
             )
         if n_videos < 0 or video_fps < 1:
             raise ValueError(f"n_videos must be >= 0 and video_fps >= 1, got {n_videos}, {video_fps}")
-        if vector_env not in ("sync", "async"):
-            raise ValueError(f"vector_env must be 'sync' or 'async', got {vector_env!r}")
+        if vector_env not in VECTOR_ENVS:  # checked here too, so a config typo fails before training
+            raise ValueError(f"vector_env must be one of {VECTOR_ENVS}, got {vector_env!r}")
         if overlap and vector_env != "async":
             raise ValueError("overlap pipelines async workers: set vector_env: async")
         ENVS.get(env)  # a misspelled env name fails at config time, not after the first epochs
