@@ -106,12 +106,16 @@ def resize(x: torch.Tensor, size: int, mode: str = "bilinear") -> torch.Tensor:
     return F.interpolate(x, size=(size, size), mode=mode, antialias=True, align_corners=False)
 
 
+#: what the affordance model can run in (`Pipeline(precision=...)`, `--precision`)
+PRECISIONS = ("fp32", "bf16")
+
+
 class Pipeline:
     """An affordance model and an ADL policy joined: (image, instruction) -> trajectory."""
 
     def __init__(self, affordance, policy, policy_input: PolicyInput, device: str = "cpu", precision: str = "fp32"):
-        if precision not in ("fp32", "bf16"):
-            raise UserError(f"precision must be fp32 or bf16, got {precision!r}")
+        if precision not in PRECISIONS:
+            raise UserError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.affordance, self.policy, self.input, self.device = affordance, policy, policy_input, device
         # bf16: the affordance model's weights themselves in bf16, read directly by the kernels
         # (half the bytes of the ViT per call); the policy has its own `inference_precision`
@@ -187,8 +191,8 @@ class Pipeline:
             affordance_image = resize(image_t, affordance_size).clamp(0, 1).to(self.affordance_dtype)
             heatmap_t = self.affordance(affordance_image, [primitive]).float()  # eval mode, no grad (above)
             ms["affordance"] = 1000 * (time.perf_counter() - start)
-            heatmap = heatmap_t[0].float().clamp(0, 1).cpu().numpy()
-            channels.append(resize(heatmap_t[:, None].float(), size).clamp(0, 1))
+            heatmap = heatmap_t[0].clamp(0, 1).cpu().numpy()
+            channels.append(resize(heatmap_t[:, None], size).clamp(0, 1))
         obs = {"image": torch.cat(channels, dim=1)[:, None]}  # (1, To = 1, C, S, S)
         if self.input.include_task_id:
             obs[TASK_ID_KEY] = torch.tensor([[TASKS.index(primitive)]], device=self.device)
@@ -284,7 +288,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("overlay.png"), help="overlay picture (default: overlay.png)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
-    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+    parser.add_argument("--precision", choices=PRECISIONS, default="fp32",
                         help="affordance model weights and activations (bf16: about 3x faster on CPUs with AMX; "
                              "see docs/performance.md); the policy follows its own inference_precision")
     return parser

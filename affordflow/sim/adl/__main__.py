@@ -9,8 +9,7 @@ from affordflow.errors import ArgumentParser, UserError, run_cli
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="python -m affordflow.sim.adl", allow_abbrev=False,
-                                     description="ADL benchmark data tools")
+    parser = ArgumentParser(prog="python -m affordflow.sim.adl", description="ADL benchmark data tools")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     gen = commands.add_parser("generate", help="render a dataset of N scenes into DIR")
     gen.add_argument("--scenes", type=int, required=True, help="number of scenes (each labels all 10 tasks)")
