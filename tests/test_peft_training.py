@@ -79,3 +79,35 @@ def test_lightning_run_logs_counts_saves_media_and_reloads(adl_dir, tmp_path):
     model.train()
     torch.testing.assert_close(reloaded.predict_heatmap(images, texts), model.predict_heatmap(images, texts))
     assert model.training, "predict_heatmap must restore the training mode it found"
+
+
+def test_focal_loss_rewards_sharp_correct_peaks_and_trains_the_module(adl_dir):
+    from affordflow.peft.losses import focal_heatmap_loss, peak_mask
+
+    yy, xx = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
+    blob = lambda u, v, s: torch.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * s**2))[None]  # noqa: E731
+    target = blob(8, 20, 2) + blob(25, 6, 2)
+    assert peak_mask(target).sum() == 2 and peak_mask(target)[0, 20, 8] and peak_mask(target)[0, 6, 25]
+    logit = lambda p: torch.logit(p.clamp(1e-4, 1 - 1e-4))  # noqa: E731
+    sharp, blurry, wrong = blob(8, 20, 2) + blob(25, 6, 2), (blob(8, 20, 6) + blob(25, 6, 6)) / 2, blob(16, 16, 2)
+    losses = [focal_heatmap_loss(logit(p), target).item() for p in (sharp, blurry, wrong)]
+    assert losses[0] < losses[1] < losses[2], losses
+
+    torch.manual_seed(0)
+    datamodule = _datamodule(adl_dir, batch_size=6)
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.val_dataloader()))
+    model = AffordanceModule(method="pt_deep", loss="focal", **TINY)
+    heatmap = model.predict_heatmap(batch["image"], batch["text"])
+    assert heatmap.min() >= 0 and heatmap.max() <= 1 and heatmap.mean() < 0.02  # sigmoid of the -4.6 bias
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
+    losses = []
+    for _ in range(80):
+        loss = model.training_step(batch, 0)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+    with pytest.raises(ValueError, match="loss must be one of"):
+        AffordanceModule(method="pt_deep", loss="l1", **TINY)

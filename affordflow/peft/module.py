@@ -19,6 +19,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from affordflow.peft.backbones import create_vit
 from affordflow.peft.base import AffordanceFeatures
 from affordflow.peft.decoder import HeatmapDecoder
+from affordflow.peft.losses import FOCAL_INITIAL_BIAS, HEATMAP_LOSSES, focal_heatmap_loss
 from affordflow.peft.text import create_text_tower, tag_uses_quick_gelu
 from affordflow.metrics.heatmap import CentreError, HeatmapMSE
 from affordflow.registry import AFFORDANCE_METHODS
@@ -74,6 +75,7 @@ class AffordanceModule(L.LightningModule):
         lr_decay_steps: int = 10000,
         lr_decay_gamma: float = 0.1,
         centre_error_per_batch: int = 32,
+        loss: str = "mse",
     ):
         """
         Args:
@@ -95,8 +97,13 @@ class AffordanceModule(L.LightningModule):
                 multiplied by gamma every lr_decay_steps optimizer steps.
             centre_error_per_batch: the GMM centre error (a mixture fit per map) is computed on
                 the first this-many maps of each validation batch; 0 turns it off.
+            loss: 'mse' (the paper's: the decoder outputs the heatmap) or 'focal' (CenterNet's
+                focal loss: the decoder outputs logits, the heatmap is their sigmoid);
+                affordflow/peft/losses.py.
         """
         super().__init__()
+        if loss not in HEATMAP_LOSSES:
+            raise ValueError(f"loss must be one of {HEATMAP_LOSSES}; got {loss!r}")
         if model_size not in MODEL_SIZES:
             raise ValueError(f"model_size must be one of {sorted(MODEL_SIZES)}; got {model_size!r}")
         self.save_hyperparameters()
@@ -131,6 +138,9 @@ class AffordanceModule(L.LightningModule):
             width=sizes["decoder_width"], heads=sizes["decoder_heads"], ffn_width=sizes["decoder_ffn"],
             memory=decoder_memory,
         )
+        self.loss_name = loss
+        if loss == "focal":
+            torch.nn.init.constant_(self.decoder.to_pixels.bias, FOCAL_INITIAL_BIAS)
         # epoch metrics, exact over batches and ranks (test_* are filled by trainer.test)
         per_batch = centre_error_per_batch if centre_error_per_batch > 0 else None
         self.val_heatmap_mse, self.test_heatmap_mse = HeatmapMSE(), HeatmapMSE()
@@ -149,7 +159,11 @@ class AffordanceModule(L.LightningModule):
 
     def forward(self, images: torch.Tensor, texts: list[str]) -> torch.Tensor:
         """(B, 3, S, S) images in [0, 1] + B instructions -> (B, S, S) heatmaps."""
-        return self.decoder(self.features(images, texts))
+        return self.heatmap_from_decoder(self.decoder(self.features(images, texts)))
+
+    def heatmap_from_decoder(self, output: torch.Tensor) -> torch.Tensor:
+        """The decoder's output is the heatmap under the MSE loss and its logits under focal."""
+        return torch.sigmoid(output) if self.loss_name == "focal" else output
 
     @torch.no_grad()
     def predict_heatmap(self, images: torch.Tensor, texts: list[str]) -> torch.Tensor:
@@ -176,14 +190,17 @@ class AffordanceModule(L.LightningModule):
             logger.log_metrics({"model/trainable_params": trainable, "model/total_params": total}, step=0)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        prediction = self(batch["image"], batch["text"])
-        loss = F.mse_loss(prediction.float(), batch["heatmap"].float())
+        output = self.decoder(self.features(batch["image"], batch["text"]))
+        if self.loss_name == "focal":
+            loss = focal_heatmap_loss(output, batch["heatmap"])
+        else:
+            loss = F.mse_loss(output.float(), batch["heatmap"].float())
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["text"]))
         return loss
 
     def _evaluate(self, batch: dict[str, Any], stage: str) -> dict[str, torch.Tensor]:
         features = self.features(batch["image"], batch["text"])
-        prediction = self.decoder(features).float()
+        prediction = self.heatmap_from_decoder(self.decoder(features)).float()
         target = batch["heatmap"].float()
         batch_size = len(batch["text"])
         mse, centre = getattr(self, f"{stage}_heatmap_mse"), getattr(self, f"{stage}_centre_error")
