@@ -1,6 +1,7 @@
 # Push-T on images (96x96 RGB + agent position), the base of the image runs: ResNet-18 with
 # GroupNorm and spatial-softmax pooling, random 84x84 crops in training, centre crop in
-# evaluation; ConditionalUnet1D; flow matching with the paper's To=2, Tp=16, Ta=8, lr 1e-4, wd 1e-6.
+# evaluation; ConditionalUnet1D at Diffusion Policy's image width (down_dims 512/1024/2048, as the
+# paper's hyperparameter table); flow matching with the paper's To=2, Tp=16, Ta=8, lr 1e-4, wd 1e-6.
 #   python -m affordflow.fit --config configs/pusht/image.yaml
 #   python -m affordflow.fit --config configs/pusht/image.yaml --config configs/pusht/image_ddpm.yaml
 seed_everything: 42
@@ -10,7 +11,7 @@ model:
     obs_encoder: image
     obs_encoder_kwargs: {crop_shape: [84, 84], feature_dim: 64, num_keypoints: 32}
     network: unet1d
-    network_kwargs: {down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8}
+    network_kwargs: {down_dims: [512, 1024, 2048], kernel_size: 5, n_groups: 8}  # Diffusion Policy's image width
     sampler: flow
     sampler_kwargs: {num_inference_steps: 16, solver: euler}
     lr: 1.0e-4
