@@ -73,14 +73,15 @@ def data_overrides(data: dict, train_fraction: float) -> list[str]:
     return out + [f"--data.init_args.train_fraction={train_fraction}"]
 
 
-def train(model: str, space: str, work_dir: Path, overrides: list[str]) -> Path:
-    """Train `model` in `space` once with the shipped configs; later calls reuse the run.
+def train(model: str, space: str, work_dir: Path, overrides: list[str], deltas: dict | None = None) -> Path:
+    """Train `model` in `space` once with the shipped configs (BASE + `deltas[model]`, default
+    DELTAS); later calls reuse the run.
 
     Each run lives in `work_dir/<model>_<space>_<hash of configs and overrides>/outputs/<run>/version_0/`. A run killed
     midway resumes exactly from its last.ckpt (saved every 500 steps) on the next call;
     a `done` file marks a finished one.
     """
-    configs = [BASE, *DELTAS[model]] + ([DELTA_3D] if space == "3d" else [])
+    configs = [BASE, *(deltas or DELTAS)[model]] + ([DELTA_3D] if space == "3d" else [])
     # one folder per (configs, overrides): other data or steps never reuse a run
     key = hashlib.sha1(json.dumps([configs, overrides]).encode()).hexdigest()[:8]
     run_dir = work_dir / f"{model}_{space}_{key}"

@@ -1,0 +1,35 @@
+"""benchmarks/adl_table.py end to end at toy size: every Table 2 row is trained, sampled as
+it says (DDIM = the DDPM model with the DDIM schedule) and reported."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+from affordflow.sim.adl.generate import generate_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_adl_table_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch):
+    data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
+    spec = importlib.util.spec_from_file_location("adl_table", REPO / "benchmarks" / "adl_table.py")
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    work = tmp_path / "work"
+    monkeypatch.setattr(sys, "argv", ["adl_table.py", "--work_dir", str(work), "--spaces", "2d", "--max_steps", "2",
+                                      "--data_dir", str(data), "--num_scenes", "6", "--timing_repeats", "1", "--eval_batches", "1"])
+    table.main()
+    result = json.loads((work / "adl_table.json").read_text())
+    rows = {row["method"]: row for row in result["rows"]}
+    assert list(rows) == [label for label, *_ in table.ROWS]
+    assert all(row["error_2d_px"] > 0 and row["ms_per_chunk"] > 0 for row in rows.values())
+    # DDIM and DDPM rows sample the same trained model differently (at one trailing step both
+    # return the model's clean-sample prediction, so they differ from two steps on)
+    assert rows["DDIM, 4 steps"]["model"] == rows["DDPM, 4 steps"]["model"] == "ddpm"
+    assert rows["DDIM, 4 steps"]["error_2d_px"] != rows["DDPM, 4 steps"]["error_2d_px"]
+    assert len(list(work.glob("*_2d_*/done"))) == 4  # flow, flow transformer, DDPM, BC: trained once each
+    markdown = (work / "adl_table.md").read_text()
+    assert "| transformer BC |" in markdown and "2D error (px at 224)" in markdown
