@@ -32,7 +32,7 @@ from lightning.pytorch.loggers import WandbLogger
 from affordflow.callbacks.video import write_mp4
 from affordflow.envs.closed_loop import VECTOR_ENVS, accepts_generator, evaluate_policy
 from affordflow.errors import UserError
-from affordflow.metrics.rollout import BestRolloutScore, RolloutScore
+from affordflow.metrics.rollout import SCORE_KEYS, BestRolloutScore
 from affordflow.registry import ENVS
 
 METRIC_PREFIX = "rollout/"
@@ -231,9 +231,9 @@ class RolloutCallback(pl.Callback):
             for module, training in modes.items():
                 module.training = training  # each module's own flag (frozen parts may stay in eval)
 
-        score = RolloutScore(sync_on_compute=False)
-        score.update_episodes(result["episodes"])
-        metrics = {key: float(value) for key, value in score.compute().items()}
+        # the engine's means over the episodes (metrics.coverage.aggregate; RolloutScore is the
+        # same measure as a torchmetrics Metric, for accumulating over several evaluations)
+        metrics = {key: float(result[key]) for key in SCORE_KEYS}
         if self.env == "kitchen":  # p1..p4 as Diffusion Policy reports them
             from affordflow.envs.kitchen import completion_rates, kitchen_n_success
 
