@@ -43,7 +43,7 @@ import numpy as np
 import torch
 import yaml
 
-from affordflow.envs.closed_loop import _as_numpy_actions, evaluate_policy
+from affordflow.envs.closed_loop import check_actions, evaluate_policy
 from affordflow.envs.multistep import MultiStepWrapper
 from affordflow.metrics.coverage import aggregate
 from affordflow.policies import Policy
@@ -101,7 +101,7 @@ def before_evaluate(policy, n_episodes: int, seed: int, n_envs: int, max_episode
         timing["env"] += time.perf_counter() - start
         while n_done < n_episodes:
             t0 = time.perf_counter()
-            actions = _as_numpy_actions(policy.predict_action(obs), n_envs)
+            actions = check_actions(policy.predict_action(obs), n_envs)
             t1 = time.perf_counter()
             obs, _, terminated, truncated, info = envs.step(actions)
             timing["env"] += time.perf_counter() - t1

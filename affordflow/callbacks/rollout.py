@@ -30,7 +30,7 @@ import torch
 from lightning.pytorch.loggers import WandbLogger
 
 from affordflow.callbacks.video import write_mp4
-from affordflow.envs.closed_loop import VECTOR_ENVS, accepts_generator, evaluate_policy
+from affordflow.envs.closed_loop import VECTOR_ENVS, accepts_generator, check_actions, evaluate_policy
 from affordflow.errors import UserError
 from affordflow.metrics.rollout import SCORE_KEYS, BestRolloutScore
 from affordflow.registry import ENVS
@@ -62,15 +62,10 @@ class PolicySide:
                 f"the policy failed on the env's observations (a config bug, not a simulator crash): "
                 f"{type(error).__name__}: {error}"
             ) from error
-        batch = len(next(iter(obs.values())))
-        expected = (batch, self.n_action_steps, self.action_dim if self.action_dim is not None else "Da")
-        shape = tuple(getattr(actions, "shape", ()))
-        if len(shape) != 3 or shape[:2] != expected[:2] or (self.action_dim is not None and shape[2] != self.action_dim):
-            raise PolicyError(
-                f"the policy returned actions of shape {shape}; the env needs (B, n_action_steps, action_dim) = "
-                f"{expected} (a config bug, not a simulator crash)"
-            )
-        return actions
+        try:
+            return check_actions(actions, len(next(iter(obs.values()))), self.n_action_steps, self.action_dim)
+        except ValueError as error:
+            raise PolicyError(f"{error} (a config bug, not a simulator crash)") from error
 
 
 class RolloutCallback(pl.Callback):

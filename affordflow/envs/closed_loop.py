@@ -66,15 +66,18 @@ from affordflow.registry import ENVS
 VECTOR_ENVS = ("sync", "async")
 
 
-def _as_numpy_actions(actions: Any, n_rows: int) -> np.ndarray:
+def check_actions(actions: Any, n_rows: int, n_action_steps: int | None = None,
+                  action_dim: int | None = None) -> np.ndarray:
+    """`predict_action`'s output as a (n_rows, n_action_steps, action_dim) numpy array; a
+    ValueError naming the expected shape otherwise (None: that size is not checked)."""
     if isinstance(actions, torch.Tensor):
         actions = actions.detach().float().cpu().numpy()
     actions = np.asarray(actions)
-    if actions.ndim != 3 or actions.shape[0] != n_rows:
-        raise ValueError(
-            f"predict_action must return actions of shape (B={n_rows}, n_action_steps, action_dim), "
-            f"got {actions.shape}"
-        )
+    expected = (n_rows, n_action_steps, action_dim)
+    if actions.ndim != 3 or any(want is not None and got != want for got, want in zip(actions.shape, expected)):
+        shown = tuple(want if want is not None else name for want, name in zip(expected, ("B", "n_action_steps", "action_dim")))
+        raise ValueError(f"predict_action must return actions of shape (B, n_action_steps, action_dim) = {shown}, "
+                         f"got shape {actions.shape}")
     return actions
 
 
@@ -397,7 +400,7 @@ def evaluate_policy(
             actions = policy.predict_action(batch, generator=[generators[i] for i in rows])
         else:
             actions = policy.predict_action(batch)
-        actions = _as_numpy_actions(actions, len(rows))
+        actions = check_actions(actions, len(rows), getattr(policy, "n_action_steps", None))
         t2 = time.perf_counter()
         for row, i in enumerate(rows):
             engine.send_step(i, actions[row])
