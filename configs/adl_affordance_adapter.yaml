@@ -1,5 +1,5 @@
-# Bottleneck-adapter baseline: residual MLP adapters after every frozen ViT and text block;
-# frozen text tokens prepended before ViT layer 1.
+# Houlsby-adapter baseline: two residual MLP adapters in every frozen ViT block (after attention
+# and after the MLP); the text layers train as in PT-deep, their last tokens prepended before ViT layer 1.
 #
 # Real size: timm vit_base_patch16_224.mae + open_clip ViT-B-16 text ('openai' weights),
 # 224x224, batch 256, AdamW 1.5e-4 with warmup and step decay. Weights download from the

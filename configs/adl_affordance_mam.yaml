@@ -1,5 +1,5 @@
 # MAM-adapter baseline: prefix tuning in every frozen ViT attention + a scaled parallel
-# adapter beside every MLP; frozen text tokens prepended before ViT layer 1.
+# adapter beside every MLP; the text layers train as in PT-deep, their last tokens prepended before ViT layer 1.
 #
 # Real size: timm vit_base_patch16_224.mae + open_clip ViT-B-16 text ('openai' weights),
 # 224x224, batch 256, AdamW 1.5e-4 with warmup and step decay. Weights download from the

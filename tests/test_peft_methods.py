@@ -15,6 +15,10 @@ def _is_projection_or_decoder(name: str) -> bool:
     return name.startswith(("decoder.", "method.prompt_projection.", "method.text_projection."))
 
 
+def _text_layer(name: str) -> bool:  # the trainable text path every text-conditioned method shares
+    return name.startswith("method.text.blocks.")
+
+
 # parameter name -> should it train, per method
 TRAINABLE = {
     "pt_deep": lambda n: _is_projection_or_decoder(n) or n.startswith("method.text.blocks."),
@@ -22,10 +26,10 @@ TRAINABLE = {
     "side": lambda n: _is_projection_or_decoder(n) or n.startswith("method.text.blocks."),
     "full": lambda n: True,
     "decoder_only": _is_projection_or_decoder,
-    "adapter": lambda n: _is_projection_or_decoder(n) or ".adapter." in n,
-    "lora": lambda n: _is_projection_or_decoder(n) or "lora_" in n,
+    "adapter": lambda n: _is_projection_or_decoder(n) or _text_layer(n) or "_adapter." in n,
+    "lora": lambda n: _is_projection_or_decoder(n) or _text_layer(n) or "lora_" in n,
     "xattn": lambda n: _is_projection_or_decoder(n) or n.startswith(("method.text.blocks.", "method.fusion.")),
-    "mam": lambda n: _is_projection_or_decoder(n) or ".prefix_" in n or ".adapter_" in n,
+    "mam": lambda n: _is_projection_or_decoder(n) or _text_layer(n) or ".prefix_" in n or ".adapter_" in n,
 }
 
 
@@ -76,3 +80,18 @@ def test_image_only_decoder_memory_and_size_check():
         model(torch.rand(1, 3, 64, 64), TEXTS[:1])
     with pytest.raises(ValueError, match="'all', 'image'"):
         AffordanceModule(method="pt_deep", decoder_memory="prompts", **TINY)
+
+
+def test_adapter_is_houlsby_two_per_block_starting_from_the_frozen_vit():
+    from affordflow.peft.adapter import HoulsbyBlock
+
+    torch.manual_seed(0)
+    model = AffordanceModule(method="adapter", **TINY).eval()
+    blocks = list(model.method.vit.blocks)
+    assert blocks and all(isinstance(b, HoulsbyBlock) for b in blocks)
+    x = torch.randn(2, 5, model.method.vit.embed_dim)
+    for block in blocks:  # zero-initialised up-projections: each block computes the frozen block
+        torch.testing.assert_close(block(x), block.block(x))
+        with torch.no_grad():
+            block.mlp_adapter.up.bias.fill_(1.0)
+        assert not torch.allclose(block(x), block.block(x))  # ...and the adapter is on the path

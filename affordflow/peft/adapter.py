@@ -1,15 +1,20 @@
-"""Bottleneck-adapter baseline (Houlsby-style): small residual MLPs between frozen layers.
+"""Bottleneck-adapter baseline, Houlsby-style (Houlsby et al. 2019): two small residual
+MLPs in every frozen ViT block.
 
-After every frozen ViT block and every frozen text block sits an adapter
-x + up(GELU(down(x))); `up` starts at zero so training starts from the frozen model.
-The text tower's last-layer tokens (projected to the vision width) are prepended once,
-before ViT layer 1, as in shallow prompting. Adapters, projection and decoder train.
+In each block the attention output and the MLP output each pass through their own adapter
+h + up(GELU(down(h))) before being added to the residual stream:
+    x <- x + A_attn(Attn(LN1(x)));  x <- x + A_mlp(MLP(LN2(x)))
+`up` starts at zero, so training starts from the frozen ViT. The instruction arrives
+through the same trainable text path as PT-deep (the text layers train): the last text
+layer's tokens, projected to the vision width, are prepended once before ViT layer 1.
+Adapters, text layers, projection and decoder train. (Houlsby et al. also train the layer
+norms; here they stay frozen, like the rest of the ViT.)
 """
 
 from __future__ import annotations
 
 import torch
-from timm.models.vision_transformer import VisionTransformer
+from timm.models.vision_transformer import Block, VisionTransformer
 from torch import nn
 
 from affordflow.peft.base import (
@@ -36,16 +41,22 @@ class BottleneckAdapter(nn.Module):
         return x + self.up(self.activation(self.down(x)))
 
 
-class BlockThenAdapter(nn.Module):
-    """A frozen block followed by its adapter; keyword arguments (e.g. attn_mask) go to the block."""
+class HoulsbyBlock(nn.Module):
+    """A frozen timm ViT block with an adapter after its attention and one after its MLP."""
 
-    def __init__(self, block: nn.Module, adapter: BottleneckAdapter):
+    def __init__(self, block: Block, bottleneck: int):
         super().__init__()
+        if not isinstance(block, Block):
+            raise TypeError(f"Houlsby adapters need plain timm ViT blocks; got {type(block).__name__}")
         self.block = block
-        self.adapter = adapter
+        width = block.norm1.normalized_shape[0]
+        self.attention_adapter = BottleneckAdapter(width, bottleneck)
+        self.mlp_adapter = BottleneckAdapter(width, bottleneck)
 
-    def forward(self, x: torch.Tensor, **block_kwargs) -> torch.Tensor:
-        return self.adapter(self.block(x, **block_kwargs))
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        block = self.block
+        x = x + block.drop_path1(block.ls1(self.attention_adapter(block.attn(block.norm1(x)))))
+        return x + block.drop_path2(block.ls2(self.mlp_adapter(block.mlp(block.norm2(x)))))
 
 
 @AFFORDANCE_METHODS.register("adapter")
@@ -53,13 +64,8 @@ class Adapters(AffordanceMethod):
     def __init__(self, vit: VisionTransformer, text: CLIPTextLayers, bottleneck: int = 64):
         super().__init__(vit, text)
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
-        self.vit.blocks = nn.Sequential(
-            *(BlockThenAdapter(block, BottleneckAdapter(vit.embed_dim, bottleneck)) for block in vit.blocks)
-        )
-        self.text.blocks = nn.ModuleList(
-            BlockThenAdapter(block, BottleneckAdapter(text.width, bottleneck)) for block in text.blocks
-        )
+        self.train_text_layers()
+        self.vit.blocks = nn.Sequential(*(HoulsbyBlock(block, bottleneck) for block in vit.blocks))
         self.text_projection = PromptProjection(text.width, vit.embed_dim, text.num_prompt_tokens)
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:

@@ -52,6 +52,12 @@ class AffordanceMethod(nn.Module):
         x = self.vit.norm(self.vit.blocks(x))
         return AffordanceFeatures(tokens=x, image_tokens=self.image_part(x, prompts.shape[1]))
 
+    def train_text_layers(self) -> None:
+        """The trainable text path every text-conditioned method shares with PT-deep: the
+        text layers train, the token embeddings stay frozen (ViT: the caller's choice)."""
+        set_trainable(self.text, False)
+        set_trainable(self.text.blocks, True)
+
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:
         raise NotImplementedError
 

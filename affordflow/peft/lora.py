@@ -2,8 +2,9 @@
 
 LoRA is injected into the ViT only (`peft.inject_adapter_in_model` on the timm model, so
 the ViT stays a plain timm module and nothing outside it is touched by peft's freezing).
-The frozen text tower's last-layer tokens are projected and prepended before ViT layer 1.
-LoRA weights, projection and decoder train.
+The instruction arrives through the same trainable text path as PT-deep: the text layers
+train, and the last layer's tokens are projected and prepended before ViT layer 1.
+LoRA weights, text layers, projection and decoder train.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ class LoRA(AffordanceMethod):
     ):
         super().__init__(vit, text)
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
+        self.train_text_layers()  # the text path PT-deep trains
         config = LoraConfig(
             r=rank,
             lora_alpha=alpha,

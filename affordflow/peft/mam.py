@@ -4,8 +4,9 @@ in attention + a scaled parallel adapter beside the MLP, in every frozen ViT blo
 Prefix tuning: each layer has learned key/value vectors (`prefix_length` of them) that
 the attention of every token can read in addition to the sequence's own keys/values.
 Parallel adapter: h = LN2(x); x <- x + MLP(h) + scale * up(ReLU(down(h))), `up` starting
-at zero. The frozen text tower's last-layer tokens are prepended before ViT layer 1.
-Prefixes, adapters, projection and decoder train.
+at zero. The instruction arrives through the same trainable text path as PT-deep (the
+text layers train); the last text layer's tokens are prepended before ViT layer 1.
+Prefixes, adapters, text layers, projection and decoder train.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ class MAM(AffordanceMethod):
     ):
         super().__init__(vit, text)
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
+        self.train_text_layers()  # the text path PT-deep trains
         self.vit.blocks = nn.Sequential(
             *(MAMBlock(block, prefix_length, bottleneck, scale) for block in vit.blocks)
         )

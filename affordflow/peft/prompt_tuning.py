@@ -63,8 +63,7 @@ class PromptTuning(AffordanceMethod):
 
     def _set_trainable(self) -> None:
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
-        set_trainable(self.text.blocks, True)
+        self.train_text_layers()
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:
         text_states = self.text.embed(token_ids)

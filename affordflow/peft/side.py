@@ -26,8 +26,7 @@ class SideNetwork(AffordanceMethod):
     def __init__(self, vit: VisionTransformer, text: CLIPTextLayers):
         super().__init__(vit, text)
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
-        set_trainable(self.text.blocks, True)
+        self.train_text_layers()
         self.text_projection = PromptProjection(text.width, vit.embed_dim, text.num_prompt_tokens)
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:

@@ -52,8 +52,7 @@ class CrossAttention(AffordanceMethod):
         self.fusion_layers = select_layers(self.num_vision_layers, depth, location)
         text.keep_first_layers(self.fusion_layers[-1] + 1)  # text layer i feeds vision layer i
         set_trainable(self.vit, False)
-        set_trainable(self.text, False)
-        set_trainable(self.text.blocks, True)
+        self.train_text_layers()
         heads = heads or vit.blocks[0].attn.num_heads
         self.text_projection = PromptProjection(text.width, vit.embed_dim, text.num_prompt_tokens)
         # keys are layer numbers as strings (ModuleDict needs str keys)
