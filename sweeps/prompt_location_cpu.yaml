@@ -1,7 +1,7 @@
 # Prompt-location ablation at CPU scale: two prompted layers of the 6-layer ViT at the bottom,
 # in the middle, at the top, or spread out (1-based layer numbers), on configs/affordance_cpu/pt_deep.yaml.
-# Text layers up to the last prompted one are kept and trained, so later locations train more
-# text layers (docs/affordance.md).
+# Only the text layers that make prompts train (the ones below a prompted layer compute its
+# input, frozen), so every location trains the same number of parameters (docs/affordance.md).
 #   AFFORDFLOW_MAE_CKPT=outputs/affordance_cpu_mae_pretrain/version_0/checkpoints/last.ckpt
 #   wandb sweep sweeps/prompt_location_cpu.yaml && wandb agent <sweep id>
 program: affordflow/fit.py

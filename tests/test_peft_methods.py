@@ -95,3 +95,19 @@ def test_adapter_is_houlsby_two_per_block_starting_from_the_frozen_vit():
         with torch.no_grad():
             block.mlp_adapter.up.bias.fill_(1.0)
         assert not torch.allclose(block(x), block.block(x))  # ...and the adapter is on the path
+
+
+def test_prompt_locations_of_one_depth_train_equal_budgets():
+    sizes = dict(TINY, vit_depth=6, text_layers=6)
+
+    def trainable(**method_kwargs):
+        model = AffordanceModule(method="pt_deep", method_kwargs=method_kwargs, **sizes)
+        text = [i for i, block in enumerate(model.method.text.blocks) if any(p.requires_grad for p in block.parameters())]
+        return sum(p.numel() for p in model.parameters() if p.requires_grad), text
+
+    bottom, top, spread = (trainable(depth=2, location="bottom"), trainable(depth=2, location="top"),
+                           trainable(location=[2, 5]))
+    assert bottom[0] == top[0] == spread[0]
+    assert (bottom[1], top[1], spread[1]) == ([0, 1], [4, 5], [1, 4])  # the text layers that make prompts
+    more, text = trainable(depth=2, location="top", train_unprompted_text_layers=True)
+    assert more > top[0] and text == [0, 1, 2, 3, 4, 5]

@@ -11,8 +11,11 @@ layer is [prompts, class token, image patches].
   and travel through all later layers. So the selected layers must run to the last layer.
 
 Depth (how many layers) and location ('bottom', 'top', or explicit 1-based layer numbers)
-choose the layers. Only the text layers up to the last selected one are kept; they, the
-projection and the decoder train. The ViT and the text embeddings are frozen.
+choose the layers. Only the text layers up to the last selected one are kept. The text
+layers that make prompts (those of the prompted layers), the projection and the decoder
+train; kept text layers below them only compute their input and stay frozen
+(`train_unprompted_text_layers=True` trains them too), so every location of a given depth
+trains the same number of parameters. The ViT and the text embeddings are frozen.
 """
 
 from __future__ import annotations
@@ -41,8 +44,10 @@ class PromptTuning(AffordanceMethod):
         text: CLIPTextLayers,
         depth: int | None = None,
         location: str | list[int] = "bottom",
+        train_unprompted_text_layers: bool = False,
     ):
         super().__init__(vit, text)
+        self.train_unprompted_text_layers = train_unprompted_text_layers
         selected = select_layers(self.num_vision_layers, depth, location)
         if self.mode == "shallow":
             expected = list(range(selected[0], self.num_vision_layers))
@@ -64,6 +69,10 @@ class PromptTuning(AffordanceMethod):
     def _set_trainable(self) -> None:
         set_trainable(self.vit, False)
         self.train_text_layers()
+        if not self.train_unprompted_text_layers:  # equal budgets across locations
+            for index, block in enumerate(self.text.blocks):
+                if index not in self.insert_layers:
+                    set_trainable(block, False)
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:
         text_states = self.text.embed(token_ids)
