@@ -24,7 +24,6 @@ import json
 import statistics
 import sys
 import time
-from itertools import islice
 from pathlib import Path
 
 import torch

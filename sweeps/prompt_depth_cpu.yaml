@@ -2,7 +2,8 @@
 # ViT pretrained with configs/affordance_cpu/mae_pretrain.yaml), prompts in the bottom 1..6 layers.
 #   AFFORDFLOW_MAE_CKPT=outputs/affordance_cpu_mae_pretrain/version_0/checkpoints/last.ckpt
 #   wandb sweep sweeps/prompt_depth_cpu.yaml && wandb agent <sweep id>
-# Without a wandb server, run the same commands: tests/test_sweeps.py builds them as the agent does.
+# Without a wandb server: python benchmarks/sweep_grid.py sweeps/prompt_depth_cpu.yaml runs the same
+# commands (built as the agent does, tested in tests/test_sweeps.py) and plots the curve.
 program: affordflow/fit.py
 method: grid
 metric: {name: val/centre_error_px, goal: minimize}

@@ -1,18 +1,15 @@
 """Every sweep file's runs, built exactly as `wandb agent` builds them, parse and train.
 
-`wandb agent` needs a server, so the grid is expanded here and each run's command line is
-made with wandb's own functions (`create_sweep_command`, which fills `${envvar:NAME}`, and
-`create_sweep_command_args`, which makes `--key=value` from the run's parameters), and the
-macro list (`${env}`, `${interpreter}`, `${program}`, `${args}`, ...) is expanded as the
-agent's `_command_run` does. Each command then runs in-process with `--trainer.fast_dev_run=1`
-plus the config smoke test's small options (tiny widths, a few 64-px scenes); the ViT keeps
-its number of layers, so every grid point's prompt layers are the real ones. One command
-also runs as the real subprocess, `/usr/bin/env python -m affordflow.fit ...`.
+`wandb agent` needs a server, so the grid is expanded and each run's command line is made
+with wandb's own functions, as the agent does (`affordflow.sweep_commands`). Each command
+then runs in-process with `--trainer.fast_dev_run=1` plus the config smoke test's small
+options (tiny widths, a few 64-px scenes); the ViT keeps its number of layers, so every grid
+point's prompt layers are the real ones. One command also runs as the real subprocess,
+`/usr/bin/env python -m affordflow.fit ...`.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import subprocess
 import sys
@@ -21,10 +18,10 @@ from pathlib import Path
 import lightning as L
 import pytest
 import yaml
-from wandb.sdk.launch.sweeps.utils import create_sweep_command, create_sweep_command_args
 
 from affordflow.fit import main
 from affordflow.pretrain import MAEPretrainModule
+from affordflow.sweep_commands import agent_command, grid
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_configs import ADL_SIZE, merged, tiny_overrides  # noqa: E402
@@ -32,31 +29,6 @@ from test_configs import ADL_SIZE, merged, tiny_overrides  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 SWEEPS = sorted((REPO / "sweeps").glob("*.yaml"))
 ENTRY = ["/usr/bin/env", "python", "-m", "affordflow.fit"]
-
-
-def grid(sweep: dict) -> list[dict]:
-    """The grid's runs: every combination of the parameters' `values` (and fixed `value`s)."""
-    names, choices = [], []
-    for name, spec in sweep["parameters"].items():
-        names.append(name)
-        choices.append(spec["values"] if "values" in spec else [spec["value"]])
-    return [dict(zip(names, combination)) for combination in itertools.product(*choices)]
-
-
-def agent_command(sweep: dict, run: dict) -> list[str]:
-    """The command `wandb agent` runs for `run` (wandb_agent.Agent._command_run, non-Windows)."""
-    command = create_sweep_command(list(sweep.get("command") or []))
-    sweep_vars = create_sweep_command_args({"args": {k: {"value": v} for k, v in run.items()}})
-    sweep_vars.update(interpreter=["python"], program=[sweep["program"]], env=["/usr/bin/env"],
-                      args_json_file=["wandb/sweep-test/config-test.json"])
-    out: list[str] = []
-    for chunk in command:
-        chunk = str(chunk)
-        if chunk.startswith("${") and chunk.endswith("}"):
-            out += sweep_vars.get(chunk[2:-1]) or []
-        else:
-            out.append(chunk)
-    return out
 
 
 @pytest.fixture(scope="module")
