@@ -31,7 +31,6 @@ import time
 from itertools import islice
 from pathlib import Path
 
-import numpy as np
 import torch
 import yaml
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from affordflow.sim.adl import camera, render  # render sets MUJOCO_GL before mujoco is imported
+from affordflow.sim.adl import camera, render  # noqa: F401  (render sets MUJOCO_GL before mujoco is imported)
 from affordflow.sim.adl.manikin import ELBOW, WRIST, ManikinModel, build_manikin
 from affordflow.sim.adl.objects import OBJECT_KINDS, Geom, ObjectModel
 from affordflow.sim.adl.tasks import REQUIRED_OBJECTS, TASK_PARTS, part_name
