@@ -1,7 +1,7 @@
 """The paper's Table 2 on generated ADL at CPU scale, one command.
 
     python benchmarks/adl_table.py [--work_dir runs/adl_table] [--spaces 2d 3d] [--max_steps 1000]
-        [--data_dir data/adl_1200_128 --num_scenes 1200] [--eval_batches N] [--timing_repeats 20]
+        [--data_dir data/adl_1200_128 --num_scenes 1200] [--train_fraction 1.0] [--eval_batches N] [--timing_repeats 20]
 
 Rows (every policy on ground-truth heatmaps, trained with the shipped configs
 `configs/adl_flow.yaml` + `configs/adl/*.yaml`, same data, steps and seed):
@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from adl_pipeline import DELTAS, PAPER_IMAGE_SIZE, train, trajectory_error, validation_data  # noqa: E402
+from adl_pipeline import DELTAS, PAPER_IMAGE_SIZE, data_overrides, train, trajectory_error, validation_data  # noqa: E402
 
 TABLE_DELTAS = {**DELTAS, "flow_transformer": ["configs/adl/flow_transformer.yaml"]}
 STEPS = (1, 4, 8, 16)
@@ -91,19 +91,26 @@ def main() -> None:
     parser.add_argument("--max_steps", type=int, default=1000, help="optimizer steps per policy (default: 1000)")
     parser.add_argument("--data_dir", default=None, help="generated ADL dataset (default: the config's embedded one)")
     parser.add_argument("--num_scenes", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0, help="the dataset's split seed (default: 0)")
+    parser.add_argument("--val_fraction", type=float, default=0.2, help="held-out share of the scenes (default: 0.2)")
+    parser.add_argument("--train_fraction", type=float, default=1.0,
+                        help="fraction of the training scenes the policies train on (default: 1.0)")
     parser.add_argument("--eval_batches", type=int, default=None,
                         help="evaluate on the first N held-out batches only (default: all held-out scenes)")
     parser.add_argument("--timing_repeats", type=int, default=20)
     args = parser.parse_args()
     start = time.perf_counter()
     work_dir = args.work_dir.resolve()
-    overrides = [f"--trainer.max_steps={args.max_steps}", "--trainer.max_epochs=-1",
+    data = {}
+    if args.data_dir is not None:
+        data = dict(data_dir=str(Path(args.data_dir).resolve()), num_scenes=args.num_scenes, seed=args.seed,
+                    val_fraction=args.val_fraction)
+    # the same overrides, in the same order, as benchmarks/adl_pipeline.py: runs of the same
+    # data and steps are shared between the two tables (train() caches by configs + overrides)
+    overrides = [*data_overrides(data, args.train_fraction),
+                 f"--trainer.max_steps={args.max_steps}", "--trainer.max_epochs=-1",
                  # evaluated once at the end, below: no sampling during training
                  "--trainer.limit_val_batches=0", "--trainer.callbacks=[]"]
-    if args.data_dir is not None:
-        overrides.append(f"--data.init_args.data_dir={Path(args.data_dir).resolve()}")
-    if args.num_scenes is not None:
-        overrides.append(f"--data.init_args.num_scenes={args.num_scenes}")
 
     from affordflow.policies import Policy
 

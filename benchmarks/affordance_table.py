@@ -57,6 +57,7 @@ ORDERINGS = [("pt_deep", "pt_shallow"), ("pt_deep", "decoder_only"), ("pt_deep",
 
 def fit_command(row: str, args: argparse.Namespace) -> list[str]:
     delta, uses_mae, _ = ROWS[row]
+    name = row + args.tag
     command = [sys.executable, "-m", "affordflow.fit", "--config", BASE]
     if delta:
         command += ["--config", f"configs/affordance_cpu/{delta}.yaml"]
@@ -67,7 +68,7 @@ def fit_command(row: str, args: argparse.Namespace) -> list[str]:
     command += [
         f"--data.init_args.data_dir={args.data_dir}", f"--data.init_args.num_scenes={args.num_scenes}",
         f"--trainer.max_steps={args.max_steps}", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
-        f"--trainer.logger.save_dir={args.out}", f"--trainer.logger.name={row}", "--progress_bar.refresh_rate=0",
+        f"--trainer.logger.save_dir={args.out}", f"--trainer.logger.name={name}", "--progress_bar.refresh_rate=0",
         *args.extra,
     ]
     return command
@@ -130,6 +131,11 @@ def evaluate_checkpoint(ckpt: Path, data: ADLAffordanceDataModule) -> dict[str, 
     return dict(metrics, learnable_params=trainable, total_params=total)
 
 
+def _row_order(key: str) -> tuple[int, str]:
+    row, _, tag = key.partition("@")
+    return list(ROWS).index(row), tag
+
+
 def print_table(results: dict, image_size: int) -> None:
     scale = 224 / image_size
     refs = results.get("references", {})
@@ -141,10 +147,9 @@ def print_table(results: dict, image_size: int) -> None:
         if name in refs:
             r = refs[name]
             print(f"| {label} | 0 | {r['mse'] * 1e3:.3f} | {r['centre_px']:.2f} | {r['centre_px'] * scale:.2f} | - | - |")
-    for row, (_, _, label) in ROWS.items():
-        r = results.get("rows", {}).get(row)
-        if r is None:
-            continue
+    for key, r in sorted(results.get("rows", {}).items(), key=lambda item: _row_order(item[0])):
+        row, _, tag = key.partition("@")
+        label = ROWS[row][2] + (f" [{tag}]" if tag else "")
         print(f"| {label} | {r['learnable_params'] / 1e6:.2f}M | {r['mse'] * 1e3:.3f} | {r['centre_px']:.2f} | "
               f"{r['centre_px'] * scale:.2f} | {r['steps']} | {r['train_s'] / 60:.1f} min |")
     rows = results.get("rows", {})
@@ -173,9 +178,12 @@ def main() -> None:
     parser.add_argument("--eval-scenes", type=int, default=100, help="held-out scenes evaluated (x10 tasks)")
     parser.add_argument("--out", default="outputs/affordance_table")
     parser.add_argument("--retrain", action="store_true", help="train rows already in results.json again")
+    parser.add_argument("--tag", default="", help="store the rows as <row>@<tag> (a variant: other steps or "
+                        "options after --), beside the untagged rows; the target and orderings use untagged rows")
     parser.add_argument("--table-only", action="store_true", help="print results.json, train nothing")
     parser.add_argument("extra", nargs="*", help="more options for every fit, after --")
     args = parser.parse_args()
+    args.tag = f"@{args.tag}" if args.tag else ""
     os.chdir(REPO)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -195,19 +203,20 @@ def main() -> None:
             results["references"] = references(data)
             save()
         for row in rows:
-            if row in results["rows"] and not args.retrain:
+            key = row + args.tag
+            if key in results["rows"] and not args.retrain:
                 continue
             command = fit_command(row, args)
             print("$", " ".join(command[1:]), flush=True)
             start = time.perf_counter()
             subprocess.run(command, check=True)
             train_s = time.perf_counter() - start
-            ckpt = latest_checkpoint(out, row)
+            ckpt = latest_checkpoint(out, key)
             metrics = evaluate_checkpoint(ckpt, data)
-            results["rows"][row] = dict(metrics, train_s=train_s, steps=args.max_steps, checkpoint=str(ckpt),
+            results["rows"][key] = dict(metrics, train_s=train_s, steps=args.max_steps, checkpoint=str(ckpt),
                                         command="python " + " ".join(command[1:]))
             save()
-            print(json.dumps({row: results["rows"][row]}), flush=True)
+            print(json.dumps({key: results["rows"][key]}), flush=True)
     print_table(results, args.image_size)
 
 
