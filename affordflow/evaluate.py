@@ -199,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--overlap", action="store_true",
                         help="async only: step one half of the envs while the policy computes the other")
     parser.add_argument("--max_episode_steps", type=int, default=300, help="default: 300")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads while the policy runs (default: torch's own; with --overlap, the cores "
+                             "the stepping workers leave)")
     parser.add_argument("--sampler", default=None, help="sample with this sampler (ddim for a DDPM model) (default: the policy's)")
     parser.add_argument("--solver", default=None, help="solver of the sampler, e.g. euler, rk4 (default: the policy's)")
     parser.add_argument("--num_inference_steps", type=int, default=None,
@@ -235,6 +238,8 @@ def check_args(args: argparse.Namespace) -> dict:
         raise UserError("--overlap pipelines async workers; add --vector_env async")
     if args.videos < 0:
         raise UserError(f"--videos must be >= 0, got {args.videos}")
+    if args.threads is not None and args.threads < 1:
+        raise UserError(f"--threads must be >= 1 (torch threads for the policy), got {args.threads}")
     if args.num_inference_steps is not None and args.num_inference_steps < 1:
         raise UserError(f"--num_inference_steps must be a positive integer (network evaluations per chunk), "
                         f"got {args.num_inference_steps}")
@@ -262,9 +267,11 @@ def check_args(args: argparse.Namespace) -> dict:
 
 def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replications: int, seed: int,
                      n_envs: int, max_episode_steps: int, n_videos: int = 0, on_episode_end=None,
-                     vector_env: str = "sync", overlap: bool = False) -> dict[str, Any]:
+                     vector_env: str = "sync", overlap: bool = False,
+                     policy_threads: int | None = None) -> dict[str, Any]:
     """The protocol: `episodes` initial conditions x `replications` noise seeds; returns the
-    summary (summarize), "replications" (each one's metrics and episodes) and "videos"."""
+    summary (summarize), "replications" (each one's metrics and episodes) and "videos".
+    `policy_threads`: torch's threads while the policy runs (evaluate_policy's option)."""
     from affordflow.envs.closed_loop import evaluate_policy
 
     runs, videos = [], []
@@ -275,6 +282,7 @@ def run_replications(policy, env: str, env_kwargs: dict, episodes: int, replicat
                 policy, env, env_kwargs, n_episodes=episodes, seed=seed, n_envs=n_envs,
                 max_episode_steps=max_episode_steps, n_videos=n_videos if replication == 0 else 0,
                 on_episode_end=on_episode_end, noise_seed=seed_r, vector_env=vector_env, overlap=overlap,
+                policy_threads=policy_threads,
             )
         if replication == 0:
             videos = result["videos"]
@@ -330,7 +338,7 @@ def main(argv: list[str] | None = None) -> dict:
         result = run_replications(
             policy, args.env, env_kwargs, args.episodes, args.replications, args.seed, args.n_envs,
             args.max_episode_steps, n_videos=args.videos, on_episode_end=on_episode_end,
-            vector_env=args.vector_env, overlap=args.overlap,
+            vector_env=args.vector_env, overlap=args.overlap, policy_threads=args.threads,
         )
     seconds = time.perf_counter() - start
 

@@ -141,7 +141,7 @@ def test_ddpm_model_sampled_with_ddim(tmp_path, ckpts, capsys):
 def test_adaptive_solver_needs_a_fixed_step_solver_for_a_step_count(ckpts, capsys):
     err = _error(capsys, _args(ckpts["score"], "--num_inference_steps", "4"))
     assert "adaptive dopri5" in err and "--solver" in err and "euler" in err
-    summary = main(_args(ckpts["score"], "--num_inference_steps", "4", "--solver", "euler"))
+    summary = main(_args(ckpts["score"], "--num_inference_steps", "4", "--solver", "euler", "--threads", "1"))
     assert len(summary["episodes"]) == 2
     assert "fixed-step euler solver at 4 steps" in " ".join(capsys.readouterr().out.split())
     policy = Policy.load_from_checkpoint(str(ckpts["score"]))
@@ -167,6 +167,7 @@ def test_adaptive_solver_needs_a_fixed_step_solver_for_a_step_count(ckpts, capsy
         ("flow", ["--episodes", "x"], "--episodes"),
         ("flow", ["--overlap"], "add --vector_env async"),
         ("flow", ["--vector_env", "threads"], "invalid choice: 'threads'"),
+        ("flow", ["--threads", "0"], "--threads must be >= 1"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(ckpts, capsys, ckpt, extra, message):
