@@ -72,9 +72,11 @@ def _config_name(args: list[str]) -> str:
 
 
 def _model_class(args: list[str]) -> type | None:
-    """The model class the arguments select (the last `model.class_path` of the --config
-    files, or a `--model` / `--model.class_path` option), or None when none is named."""
-    class_path = None
+    """The model class the arguments select, or None when none is named: of the
+    `model.class_path`s of the --config files and `--model` / `--model.class_path` options,
+    the most general one that every other named class subclasses (a delta config may
+    narrow the base's Policy to a subclass such as ReflowPolicy); else the last one named."""
+    paths = []
     for i, arg in enumerate(args):
         value = None
         if arg in ("--config", "--model", "--model.class_path") and i + 1 < len(args):
@@ -90,11 +92,21 @@ def _model_class(args: list[str]) -> type | None:
                 continue  # jsonargparse reports the unreadable file itself
             model = config.get("model") if isinstance(config, dict) else None
             if isinstance(model, dict) and model.get("class_path"):
-                class_path = model["class_path"]
+                paths.append(model["class_path"])
             elif isinstance(model, str):
-                class_path = model
+                paths.append(model)
         else:
-            class_path = value
+            paths.append(value)
+    classes = [cls for cls in map(_import_model_class, paths) if cls is not None]
+    if not classes:
+        return None
+    for candidate in classes:
+        if all(issubclass(cls, candidate) for cls in classes):
+            return candidate
+    return classes[-1]  # unrelated classes: jsonargparse reports the conflict
+
+
+def _import_model_class(class_path: str) -> type | None:
     if not class_path or "." not in class_path:
         return None
     module, _, name = class_path.rpartition(".")

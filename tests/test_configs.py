@@ -9,6 +9,7 @@ included, is used as is.
 """
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -23,6 +24,8 @@ from affordflow.registry import NETWORKS
 REPO = Path(__file__).resolve().parents[1]
 ADL_SIZE, ADL_SCENES = 64, 5
 CONFIGS = sorted((REPO / "configs").rglob("*.yaml"))
+POLICY_CLASSES = ("affordflow.policies.Policy", "affordflow.policies.reflow.ReflowPolicy")
+TEACHER_CHAIN = ("configs/pusht/lowdim.yaml", "configs/pusht/lowdim_cpu.yaml")
 COMMAND = re.compile(r"python -m affordflow\.fit((?: --config \S+\.yaml)+)")
 
 
@@ -62,7 +65,7 @@ def tiny_overrides(config: dict) -> list[str]:
     model, data = config.get("model", {}), config.get("data", {})
     model_args, data_args = model.get("init_args", {}), data.get("init_args", {})
     out = []
-    if model.get("class_path") == "affordflow.policies.Policy":
+    if model.get("class_path") in POLICY_CLASSES:
         small = NETWORKS.get(model_args.get("network", "unet1d")).SMALL_OPTIONS
         out.append(f"--model.init_args.network_kwargs={json.dumps(small)}")
     if "batch_size" in data_args:
@@ -128,6 +131,25 @@ def tiny_affordance_ckpt(tmp_path_factory, adl_cache) -> Path:
     return Path(cli.trainer.log_dir) / "checkpoints" / "last.ckpt"
 
 
+@pytest.fixture(scope="session")
+def tiny_pusht_flow_ckpt(tmp_path_factory, pusht_zarr) -> Path:
+    """A tiny trained Push-T flow policy, the teacher of the reflow config."""
+    out = tmp_path_factory.mktemp("teacher")
+    before = os.environ.get("AFFORDFLOW_PUSHT_ZARR")
+    os.environ["AFFORDFLOW_PUSHT_ZARR"] = str(pusht_zarr)
+    try:
+        cli = main([*(arg for name in TEACHER_CHAIN for arg in ("--config", str(REPO / name))),
+                    "--trainer.max_steps=1", "--trainer.limit_val_batches=0", "--trainer.callbacks=[]",
+                    "--progress_bar.refresh_rate=0", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
+                    f"--trainer.logger.save_dir={out}", *tiny_overrides(merged(TEACHER_CHAIN))])
+    finally:
+        if before is None:
+            os.environ.pop("AFFORDFLOW_PUSHT_ZARR")
+        else:
+            os.environ["AFFORDFLOW_PUSHT_ZARR"] = before
+    return Path(cli.trainer.log_dir) / "checkpoints" / "last.ckpt"
+
+
 @pytest.mark.parametrize("chain", CHAINS, ids=["+".join(run_name(c) for c in chain) for chain in CHAINS])
 def test_shipped_experiment_runs(chain, tmp_path, monkeypatch, pusht_zarr, adl_cache, request):
     monkeypatch.chdir(tmp_path)
@@ -139,6 +161,8 @@ def test_shipped_experiment_runs(chain, tmp_path, monkeypatch, pusht_zarr, adl_c
     for key in ("heatmap_source", "val_heatmap_source"):  # a checkpoint a real run would have trained first
         if str(config.get("data", {}).get("init_args", {}).get(key, "")).endswith(".ckpt"):
             args.append(f"--data.init_args.{key}={request.getfixturevalue('tiny_affordance_ckpt')}")
+    if config.get("model", {}).get("class_path") == "affordflow.policies.reflow.ReflowPolicy":
+        args.append(f"--model.init_args.teacher_checkpoint={request.getfixturevalue('tiny_pusht_flow_ckpt')}")
     cli = main([
         *args, "--trainer.fast_dev_run=1", "--progress_bar.refresh_rate=0",
         "--trainer.logger=lightning.pytorch.loggers.CSVLogger", "--trainer.logger.save_dir=outputs",

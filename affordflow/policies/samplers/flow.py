@@ -73,8 +73,11 @@ class FlowMatching(Sampler):
         return dist.sample((batch,)).to(device=like.device, dtype=like.dtype)
 
     def loss(self, network: nn.Module, target: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        x1 = target
-        x0 = torch.randn_like(x1)
+        return self.pair_loss(network, torch.randn_like(target), target, cond)
+
+    def pair_loss(self, network: nn.Module, x0: torch.Tensor, x1: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Velocity regression on the straight line from noise `x0` to sample `x1`. `loss`
+        pairs fresh noise with the data; reflow pairs noise with what a teacher made of it."""
         t = self.sample_time(x1.shape[0], x1)
         t_ = time_column(t, x1)
         x_t = t_ * x1 + (1.0 - t_) * x0
@@ -83,9 +86,13 @@ class FlowMatching(Sampler):
 
     @torch.no_grad()
     def sample(self, network, shape, cond, num_steps=None, generator=None):
+        return self.integrate(network, randn(shape, cond, generator), cond, num_steps)
+
+    @torch.no_grad()
+    def integrate(self, network, x: torch.Tensor, cond: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
+        """Solve the flow ODE from t = 0 (noise `x`) to t = 1 with the sampler's solver."""
         steps = None if self.adaptive and num_steps is None else self.steps(num_steps, "flow")
-        x = randn(shape, cond, generator)
-        batch = shape[0]
+        batch = x.shape[0]
 
         def velocity(t: float | torch.Tensor, x: torch.Tensor) -> torch.Tensor:
             self.last_nfe += 1
