@@ -137,6 +137,17 @@ def trajectory_error(policy, datamodule, steps: int | None, max_batches: int | N
     return float(metric.compute())
 
 
+def error_columns(error: float, space: str, datamodule, eval_batches: int | None) -> dict:
+    """A row's columns for one trajectory space: 2D pixels (also scaled to 224 px) or 3D cm."""
+    if space == "3d":
+        return {"error_3d_cm": error}
+    n_eval = len(datamodule.val_set)
+    if eval_batches is not None:
+        n_eval = min(n_eval, eval_batches * datamodule.batch_size)
+    return {"error_2d_px": error, "error_2d_px_224": error * PAPER_IMAGE_SIZE / datamodule.image_size,
+            "image_size": datamodule.image_size, "n_eval": n_eval}
+
+
 def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path) -> list[Path]:
     """One picture per task: a held-out scene, the task's prompt, predicted heatmap and trajectory."""
     from affordflow.datamodules.adl import storage
@@ -188,13 +199,7 @@ def main() -> None:
             datamodule = validation_data(ckpt, str(affordance) if heatmaps == "predicted" else None)
             policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
-            if space == "2d":
-                row.update(error_2d_px=error, error_2d_px_224=error * PAPER_IMAGE_SIZE / datamodule.image_size,
-                           image_size=datamodule.image_size,
-                           n_eval=len(datamodule.val_set) if args.eval_batches is None
-                           else min(len(datamodule.val_set), args.eval_batches * datamodule.batch_size))
-            else:
-                row["error_3d_cm"] = error
+            row.update(error_columns(error, space, datamodule, args.eval_batches))
         print(json.dumps(row), flush=True)
         results.append(row)
 

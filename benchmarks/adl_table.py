@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from adl_pipeline import DELTAS, PAPER_IMAGE_SIZE, data_overrides, train, trajectory_error, validation_data  # noqa: E402
+from adl_pipeline import DELTAS, data_overrides, error_columns, train, trajectory_error, validation_data  # noqa: E402
 
 TABLE_DELTAS = {**DELTAS, "flow_transformer": ["configs/adl/flow_transformer.yaml"]}
 STEPS = (1, 4, 8, 16)
@@ -122,13 +122,7 @@ def main() -> None:
             datamodule = validation_data(ckpt, None)
             policy = sampled_with(Policy.load_from_checkpoint(ckpt, map_location="cpu").eval(), sampler)
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
-            if space == "2d":
-                row.update(error_2d_px=error, error_2d_px_224=error * PAPER_IMAGE_SIZE / datamodule.image_size,
-                           image_size=datamodule.image_size,
-                           n_eval=len(datamodule.val_set) if args.eval_batches is None
-                           else min(len(datamodule.val_set), args.eval_batches * datamodule.batch_size))
-            else:
-                row["error_3d_cm"] = error
+            row.update(error_columns(error, space, datamodule, args.eval_batches))
             if space == args.spaces[0]:
                 row["ms_per_chunk"] = ms_per_chunk(policy, datamodule, steps, args.timing_repeats)
                 row["timed_space"] = space
