@@ -22,7 +22,36 @@ from torch import nn
 from affordflow.peft.backbones import check_hub_or_fail, load_state_dict_file
 
 
-class CLIPTextLayers(nn.Module):
+class TextLayers(nn.Module):
+    """What both text towers share: `blocks` (the layers), `context_length`, and per
+    subclass `embed(token_ids)` and `layer(index, x)`."""
+
+    @property
+    def num_prompt_tokens(self) -> int:
+        """Tokens each text layer contributes as prompts: the context minus its first token
+        (CLIP's start-of-text, BERT's [CLS])."""
+        return self.context_length - 1
+
+    def run_all(self, token_ids: torch.Tensor) -> torch.Tensor:
+        x = self.embed(token_ids)
+        for index in range(len(self.blocks)):
+            x = self.layer(index, x)
+        return x
+
+    def keep_first_layers(self, count: int) -> None:
+        """Drop the layers after `count`: a method that never reads them should not hold them.
+
+        Methods pair text layer i with vision layer i, so `count` is the last vision layer
+        that reads text."""
+        if not 1 <= count <= len(self.blocks):
+            raise ValueError(
+                f"vision layer {count} needs text layer {count}, but the text tower has only "
+                f"{len(self.blocks)} layers; give it more layers or pick lower prompt layers"
+            )
+        self.blocks = self.blocks[:count]
+
+
+class CLIPTextLayers(TextLayers):
     """Token + position embeddings and the residual blocks of a CLIP text tower."""
 
     def __init__(
@@ -58,11 +87,6 @@ class CLIPTextLayers(nn.Module):
         self.register_buffer("attn_mask", tower.attn_mask, persistent=False)
         self._tokenizer = None
 
-    @property
-    def num_prompt_tokens(self) -> int:
-        """Tokens each text layer contributes as prompts: the context minus start-of-text (76)."""
-        return self.context_length - 1
-
     def tokenize(self, texts: list[str]) -> torch.Tensor:
         """(B, 77) token ids; the BPE vocabulary ships with open_clip, so this works offline."""
         if self._tokenizer is None:
@@ -75,24 +99,6 @@ class CLIPTextLayers(nn.Module):
     def layer(self, index: int, x: torch.Tensor) -> torch.Tensor:
         """Run text layer `index` (0-based) under CLIP's causal mask."""
         return self.blocks[index](x, attn_mask=self.attn_mask)
-
-    def run_all(self, token_ids: torch.Tensor) -> torch.Tensor:
-        x = self.embed(token_ids)
-        for index in range(len(self.blocks)):
-            x = self.layer(index, x)
-        return x
-
-    def keep_first_layers(self, count: int) -> None:
-        """Drop the layers after `count`: a method that never reads them should not hold them.
-
-        Methods pair text layer i with vision layer i, so `count` is the last vision layer
-        that reads text."""
-        if not 1 <= count <= len(self.blocks):
-            raise ValueError(
-                f"vision layer {count} needs text layer {count}, but the text tower has only "
-                f"{len(self.blocks)} layers; give it more layers or pick lower prompt layers"
-            )
-        self.blocks = self.blocks[:count]
 
     def load_clip_state_dict(self, state: dict[str, torch.Tensor], source: str) -> None:
         """Load from an open_clip CLIP state dict (`transformer.resblocks.*`), a CustomTextCLIP
@@ -199,7 +205,7 @@ class BertBlock(nn.Module):
         return out[0] if isinstance(out, tuple) else out
 
 
-class MiniLMTextLayers(nn.Module):
+class MiniLMTextLayers(TextLayers):
     """The all-MiniLM-L6-v2 sentence encoder's embeddings and BERT layers, layer by layer.
 
     Same interface as CLIPTextLayers: `embed`, `layer(i, x)`, `run_all`, `keep_first_layers`,
@@ -235,10 +241,6 @@ class MiniLMTextLayers(nn.Module):
         self._tokenizer = None
         self._mask: torch.Tensor | None = None
 
-    @property
-    def num_prompt_tokens(self) -> int:
-        return self.context_length - 1
-
     def tokenize(self, texts: list[str]) -> torch.Tensor:
         """(B, context_length) token ids ([PAD] = 0); the vocabulary ships with the package."""
         if self._tokenizer is None:
@@ -261,20 +263,6 @@ class MiniLMTextLayers(nn.Module):
         if mask is not None and (mask.shape[0] != x.shape[0] or mask.shape[-1] != x.shape[1]):
             mask = None  # not from this sequence's embed call
         return self.blocks[index](x, attention_mask=None if mask is None else mask.to(x.dtype))
-
-    def run_all(self, token_ids: torch.Tensor) -> torch.Tensor:
-        x = self.embed(token_ids)
-        for index in range(len(self.blocks)):
-            x = self.layer(index, x)
-        return x
-
-    def keep_first_layers(self, count: int) -> None:
-        if not 1 <= count <= len(self.blocks):
-            raise ValueError(
-                f"vision layer {count} needs text layer {count}, but the text tower has only "
-                f"{len(self.blocks)} layers; give it more layers or pick lower prompt layers"
-            )
-        self.blocks = self.blocks[:count]
 
     def load_packaged_weights(self) -> None:
         """Load the shipped all-MiniLM-L6-v2 weights (embeddings and the layers kept here)."""
