@@ -17,7 +17,7 @@ last bits, ~1e-6, which a long contact-rich episode may amplify. A policy whose
 `predict_action` takes no `generator` draws from torch's global RNG, seeded with
 `noise_seed` once per evaluation; its results then depend on the batch composition.)
 
-Engines (`vector_env`):
+Engines (`vector_env`, in affordflow/envs/engines.py):
 - "sync": the sub-envs live in this process and are stepped one after the other.
 - "async": each sub-env lives in its own worker process (as gymnasium's AsyncVectorEnv,
   which this does not use: its workers shut down on the first env exception, and it
@@ -51,15 +51,13 @@ Both the training-time `RolloutCallback` (callbacks/rollout.py) and the
 from __future__ import annotations
 
 import inspect
-import multiprocessing as mp
 import time
-import traceback
 from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from affordflow.envs.multistep import MultiStepWrapper
+from affordflow.envs.engines import EnvFactory, InProcess, Workers
 from affordflow.metrics.coverage import aggregate
 from affordflow.registry import ENVS
 
@@ -81,10 +79,6 @@ def check_actions(actions: Any, n_rows: int, n_action_steps: int | None = None,
     return actions
 
 
-def _error_text(error: BaseException) -> str:
-    return f"{type(error).__name__}: {error}"
-
-
 def accepts_generator(policy: Any) -> bool:
     try:
         params = inspect.signature(policy.predict_action).parameters
@@ -97,207 +91,6 @@ def episode_generator(noise_seed: int, episode_seed: int) -> torch.Generator:
     """The policy-noise generator of the episode on `episode_seed` (CPU)."""
     state = np.random.SeedSequence([noise_seed % 2**63, episode_seed % 2**63]).generate_state(2, np.uint32)
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
-
-
-class _EnvFactory:
-    """Builds one wrapped sub-env; a plain picklable object (no policy inside)."""
-
-    def __init__(self, env_name: str, env_kwargs: dict, n_obs_steps: int, n_action_steps: int, max_episode_steps: int):
-        self.env_name, self.env_kwargs = env_name, env_kwargs
-        self.n_obs_steps, self.n_action_steps, self.max_episode_steps = n_obs_steps, n_action_steps, max_episode_steps
-
-    def __call__(self) -> MultiStepWrapper:
-        return MultiStepWrapper(
-            ENVS.build(self.env_name, self.env_kwargs),
-            n_obs_steps=self.n_obs_steps,
-            n_action_steps=self.n_action_steps,
-            max_episode_steps=self.max_episode_steps,
-        )
-
-
-def _close_quietly(env: Any) -> None:
-    try:
-        env.close()
-    except Exception:
-        pass
-
-
-class _Episodes:
-    """What one sub-env does on a command: reset onto a seed, or step a chunk.
-
-    Returns ("ok", payload) or ("crash", error text); a crash closes the env, and the next
-    reset builds a new one (a build failure raises: it is a config error, not a crash).
-    Shared by the in-process engine and the workers.
-    """
-
-    def __init__(self, factory: _EnvFactory):
-        self.factory = factory
-        self.env: MultiStepWrapper | None = factory()
-
-    def reset(self, seed: int, record_frames: bool):
-        if self.env is None:
-            self.env = self.factory()
-        try:
-            self.env.record_frames = record_frames
-            obs, _ = self.env.reset(seed=seed)
-            return "ok", obs
-        except Exception as error:
-            return self._crash(error)
-
-    def step(self, actions: np.ndarray):
-        try:
-            obs, _, terminated, truncated, info = self.env.step(actions)
-            done = bool(terminated or truncated)
-            summary = {
-                "max_score": float(info["max_score"]),
-                "final_score": float(info["score"]),
-                "success": bool(info["success"]),
-                "steps": int(info["steps"]),
-            }
-            frames = list(self.env.frames) if done and self.env.record_frames else None
-            return "ok", (obs, done, summary, frames)
-        except Exception as error:
-            return self._crash(error)
-
-    def _crash(self, error: BaseException):
-        text = _error_text(error)
-        if self.env is not None:
-            _close_quietly(self.env)
-            self.env = None
-        return "crash", text
-
-    def close(self) -> None:
-        if self.env is not None:
-            _close_quietly(self.env)
-            self.env = None
-
-
-def _worker(conn, factory: _EnvFactory) -> None:
-    """Worker process of the async engine: one sub-env, commands from `conn`."""
-    try:
-        episodes = _Episodes(factory)
-    except BaseException as error:  # reported to the parent, which raises it
-        conn.send(("build_error", _error_text(error) + "\n" + traceback.format_exc()))
-        conn.close()
-        return
-    conn.send(("ready", None))
-    try:
-        while True:
-            command, argument = conn.recv()
-            if command == "reset":
-                try:
-                    conn.send(episodes.reset(*argument))
-                except BaseException as error:
-                    conn.send(("build_error", _error_text(error) + "\n" + traceback.format_exc()))
-            elif command == "step":
-                conn.send(episodes.step(argument))
-            elif command == "close":
-                break
-    except (EOFError, KeyboardInterrupt, BrokenPipeError):
-        pass
-    finally:
-        episodes.close()
-        conn.close()
-
-
-class _InProcess:
-    """Sub-env slots in this process (vector_env="sync")."""
-
-    def __init__(self, factory: _EnvFactory, n: int):
-        self.slots: list[_Episodes] = []
-        try:
-            for _ in range(n):
-                self.slots.append(_Episodes(factory))
-        except BaseException:
-            self.close()
-            raise
-        self._pending: dict[int, tuple] = {}
-
-    def send_reset(self, i: int, seed: int, record_frames: bool) -> None:
-        self._pending[i] = self.slots[i].reset(seed, record_frames)
-
-    def send_step(self, i: int, actions: np.ndarray) -> None:
-        self._pending[i] = self.slots[i].step(actions)
-
-    def receive(self, i: int) -> tuple:
-        return self._pending.pop(i)
-
-    def close(self) -> None:
-        for slot in self.slots:
-            slot.close()
-
-
-class _Workers:
-    """One worker process per sub-env slot (vector_env="async"). A worker that dies (a
-    simulator that kills its process) is reported as a crash and replaced."""
-
-    def __init__(self, factory: _EnvFactory, n: int):
-        methods = mp.get_all_start_methods()
-        self.context = mp.get_context("fork" if "fork" in methods else "spawn")
-        self.factory = factory
-        self.conns: list = [None] * n
-        self.processes: list = [None] * n
-        try:
-            for i in range(n):
-                self._start(i)
-            for i in range(n):
-                self._check(self.conns[i].recv())
-        except BaseException:
-            self.close()
-            raise
-
-    def _start(self, i: int) -> None:
-        parent, child = self.context.Pipe()
-        process = self.context.Process(target=_worker, args=(child, self.factory), daemon=True)
-        process.start()
-        child.close()
-        self.conns[i], self.processes[i] = parent, process
-
-    @staticmethod
-    def _check(message: tuple) -> tuple:
-        if message[0] == "build_error":
-            raise RuntimeError(f"building the env in a rollout worker failed: {message[1]}")
-        return message
-
-    def send_reset(self, i: int, seed: int, record_frames: bool) -> None:
-        self._send(i, ("reset", (seed, record_frames)))
-
-    def send_step(self, i: int, actions: np.ndarray) -> None:
-        self._send(i, ("step", actions))
-
-    def _send(self, i: int, message: tuple) -> None:
-        try:
-            self.conns[i].send(message)
-        except (BrokenPipeError, OSError):
-            pass  # the worker died; receive() reports it
-
-    def receive(self, i: int) -> tuple:
-        try:
-            return self._check(self.conns[i].recv())
-        except (EOFError, OSError):
-            process = self.processes[i]
-            process.join(timeout=5)
-            self.conns[i].close()
-            self._start(i)  # a fresh worker for the next episode
-            self._check(self.conns[i].recv())
-            return "crash", f"the env's worker process died (exit code {process.exitcode})"
-
-    def close(self) -> None:
-        for conn in self.conns:
-            if conn is not None:
-                try:
-                    conn.send(("close", None))
-                except (BrokenPipeError, OSError):
-                    pass
-        for process in self.processes:
-            if process is not None:
-                process.join(timeout=5)
-                if process.is_alive():
-                    process.terminate()
-                    process.join(timeout=1)
-        for conn in self.conns:
-            if conn is not None:
-                conn.close()
 
 
 def evaluate_policy(
@@ -348,7 +141,7 @@ def evaluate_policy(
     n_envs = min(n_envs, n_episodes)
     noise_seed = seed if noise_seed is None else noise_seed
     per_row_noise = accepts_generator(policy)
-    factory = _EnvFactory(env_name, env_kwargs, int(policy.n_obs_steps), int(policy.n_action_steps), max_episode_steps)
+    factory = EnvFactory(env_name, env_kwargs, int(policy.n_obs_steps), int(policy.n_action_steps), max_episode_steps)
 
     episodes: list[dict[str, Any] | None] = [None] * n_episodes
     videos: list[list[np.ndarray] | None] = [None] * min(n_videos, n_episodes)
@@ -433,7 +226,7 @@ def evaluate_policy(
         policy_threads = max(1, threads - (n_envs + 1) // 2)  # one group stepping: ceil(n/2) workers
     if policy_threads is not None and policy_threads < 1:
         raise ValueError(f"policy_threads must be >= 1, got {policy_threads}")
-    engine = (_InProcess if vector_env == "sync" else _Workers)(factory, n_envs)
+    engine = (InProcess if vector_env == "sync" else Workers)(factory, n_envs)
     if policy_threads is not None:
         torch.set_num_threads(policy_threads)
     # fork_rng: the policy's noise is seeded (per episode, or globally for a policy without
