@@ -31,7 +31,7 @@ from affordflow.peft.base import (
     set_trainable,
     text_prompt_tokens,
 )
-from affordflow.peft.text import CLIPTextLayers
+from affordflow.peft.text import CLIPTextLayers, distinct_rows
 from affordflow.registry import AFFORDANCE_METHODS
 
 
@@ -75,14 +75,15 @@ class PromptTuning(AffordanceMethod):
                     set_trainable(block, False)
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:
-        text_states = self.text.embed(token_ids)
+        unique_ids, inverse = distinct_rows(token_ids)  # each instruction through the text layers once
+        text_states = self.text.embed(unique_ids)
         x = self.embed_image(images)
         num_prompts = 0
         for index, block in enumerate(self.vit.blocks):
             if index < len(self.text.blocks):
                 text_states = self.text.layer(index, text_states)
             if index in self.insert_layers:
-                prompts = self.prompt_projection(text_prompt_tokens(text_states))
+                prompts = self.prompt_projection(text_prompt_tokens(text_states))[inverse]
                 x = torch.cat([prompts, x[:, num_prompts:]], dim=1)
                 num_prompts = prompts.shape[1]
             x = block(x)

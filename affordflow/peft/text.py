@@ -22,6 +22,15 @@ from torch import nn
 from affordflow.peft.backbones import check_hub_or_fail, load_state_dict_file
 
 
+def distinct_rows(token_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The (U, L) distinct instructions of a (B, L) batch of token ids and the (B,) index of
+    each row's among them. A training batch of ADL items holds at most 10 distinct
+    instructions in 32 rows, so running the text layers on the distinct rows only and
+    indexing their outputs (`states[inverse]`, which gradients pass through) does a third of
+    the text work for the same result."""
+    return torch.unique(token_ids, dim=0, return_inverse=True)
+
+
 class TextLayers(nn.Module):
     """What both text towers share: `blocks` (the layers), `context_length`, and per
     subclass `embed(token_ids)` and `layer(index, x)`."""
@@ -33,10 +42,12 @@ class TextLayers(nn.Module):
         return self.context_length - 1
 
     def run_all(self, token_ids: torch.Tensor) -> torch.Tensor:
-        x = self.embed(token_ids)
+        """(B, L, W) output of the last layer, each distinct instruction computed once."""
+        unique_ids, inverse = distinct_rows(token_ids)
+        x = self.embed(unique_ids)
         for index in range(len(self.blocks)):
             x = self.layer(index, x)
-        return x
+        return x[inverse]
 
     def keep_first_layers(self, count: int) -> None:
         """Drop the layers after `count`: a method that never reads them should not hold them.

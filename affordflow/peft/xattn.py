@@ -21,7 +21,7 @@ from affordflow.peft.base import (
     set_trainable,
     text_prompt_tokens,
 )
-from affordflow.peft.text import CLIPTextLayers
+from affordflow.peft.text import CLIPTextLayers, distinct_rows
 from affordflow.registry import AFFORDANCE_METHODS
 
 
@@ -59,14 +59,15 @@ class CrossAttention(AffordanceMethod):
         self.fusion = nn.ModuleDict({str(i): CrossAttentionFusion(vit.embed_dim, heads) for i in self.fusion_layers})
 
     def forward(self, images: torch.Tensor, token_ids: torch.Tensor) -> AffordanceFeatures:
-        text_states = self.text.embed(token_ids)
+        unique_ids, inverse = distinct_rows(token_ids)  # each instruction through the text layers once
+        text_states = self.text.embed(unique_ids)
         x = self.embed_image(images)
         text_tokens = None
         for index, block in enumerate(self.vit.blocks):
             if index < len(self.text.blocks):
                 text_states = self.text.layer(index, text_states)
             if str(index) in self.fusion:
-                text_tokens = self.text_projection(text_prompt_tokens(text_states))
+                text_tokens = self.text_projection(text_prompt_tokens(text_states))[inverse]
                 x = self.fusion[str(index)](x, text_tokens)
             x = block(x)
         x = self.vit.norm(x)
