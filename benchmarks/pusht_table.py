@@ -25,8 +25,8 @@ JSON per range x variant x N x K). A rerun, or a run with other evaluation sizes
 what is already there. Outputs: --out/table.md, steps.md, steps.png, results.json.
 
 CPU defaults (3000 steps of batch 128 on the 4.6M-parameter U-Net for each of 3 trained
-models, N = 50, K = 3) are sized to finish within 2 hours on 2 idle cores; --paper sets
-the paper's sizes (256/512/1024 U-Net, 3000 epochs of batch 256 as configs/pusht/lowdim.yaml,
+models, N = 50, K = 3) finish within 2 hours on 2 cores (measured: 1 h 36 min,
+docs/results.md); --paper sets the paper's sizes (256/512/1024 U-Net, 3000 epochs of batch 256 as configs/pusht/lowdim.yaml,
 N = 500, K = 10).
 """
 
