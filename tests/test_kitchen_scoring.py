@@ -105,3 +105,35 @@ def test_rollout_callback_logs_completion_rates(tmp_path):
     metrics = callback.run_rollouts(trainer, StandStill(), epoch=0)
     assert metrics["rollout/crashed"] == 0.0
     assert {k: metrics[f"rollout/p{k}"] for k in range(1, 5)} == {1: 0.0, 2: 0.0, 3: 0.0, 4: 0.0}
+
+
+class ReplayActions:
+    """A stand-in policy that plays recorded actions chunk by chunk (whatever it observes)."""
+
+    n_obs_steps, n_action_steps = 2, 8
+
+    def __init__(self, actions: np.ndarray):
+        self.actions, self.next = actions, 0
+
+    def predict_action(self, obs, generator=None):
+        import torch
+
+        chunk = self.actions[self.next:self.next + self.n_action_steps]
+        chunk = np.concatenate([chunk, np.zeros((self.n_action_steps - len(chunk), chunk.shape[1]))])
+        self.next += self.n_action_steps
+        return torch.as_tensor(chunk[None], dtype=torch.float32)
+
+
+def test_evaluate_reports_p1_to_p4_end_to_end(kitchen):
+    """The evaluation protocol on the real kitchen env: a policy that completes the 4 tasks
+    (the expert's recorded actions, replayed from the same seed) scores p1..p4 = 1, in the
+    replication's metrics and in the summary."""
+    from affordflow.envs import demos
+    from affordflow.evaluate import run_replications
+
+    seed = 1  # the scripted expert completes all 4 tasks from this seed (tests/test_experts.py)
+    actions = demos.record_episode("kitchen", kitchen, seed)["actions"]
+    result = run_replications(ReplayActions(actions), "kitchen", {"render_size": 64}, episodes=1,
+                              replications=1, seed=seed, n_envs=1, max_episode_steps=len(actions) + 8)
+    assert [result[k] for k in ("p1", "p2", "p3", "p4")] == [1.0, 1.0, 1.0, 1.0]
+    assert result["replications"][0]["p4"] == 1.0 and result["mean_max_score"] == 1.0
