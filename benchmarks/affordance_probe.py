@@ -33,13 +33,20 @@ from sklearn.metrics import average_precision_score
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
-from affordflow.datamodules.adl import ADLAffordanceDataModule  # noqa: E402
+from affordance_table import held_out  # noqa: E402  (the table's split and held-out scenes)
+
 from affordflow.metrics.heatmap import centre_error  # noqa: E402
-from affordflow.peft.backbones import create_vit  # noqa: E402
+from affordflow.peft import AffordanceModule  # noqa: E402
 from affordflow.sim.adl.tasks import TASKS  # noqa: E402
 
 BLOB_SIGMA = 3.0  # px at 128, about the labels' blobs
+
+
+def labelled_parts(scenes, scene: int, task: int) -> np.ndarray:
+    """(n, 2) (u, v) pixel centres of the task's labelled parts in the scene."""
+    return scenes.parts_uv(scene, task)[: scenes.n_parts(scene, task)]
 
 
 def patch_labels(scenes, scene_ids: list[int], grid: int, patch: int) -> np.ndarray:
@@ -47,7 +54,7 @@ def patch_labels(scenes, scene_ids: list[int], grid: int, patch: int) -> np.ndar
     labels = np.zeros((len(scene_ids), grid * grid, len(TASKS)), np.float32)
     for row, scene in enumerate(scene_ids):
         for task in range(len(TASKS)):
-            for u, v in scenes.parts_uv(scene, task)[: scenes.n_parts(scene, task)]:
+            for u, v in labelled_parts(scenes, scene, task):
                 labels[row, min(int(v // patch), grid - 1) * grid + min(int(u // patch), grid - 1), task] = 1
     return labels
 
@@ -65,8 +72,7 @@ def maps_centre_error(weights: np.ndarray, blobs: np.ndarray, scenes, scene_ids:
     errors = []
     for row, scene in enumerate(scene_ids):
         for task in range(len(TASKS)):
-            parts = scenes.parts_uv(scene, task)[: scenes.n_parts(scene, task)]
-            errors.append(centre_error(np.tensordot(weights[row, :, task], blobs, 1), parts))
+            errors.append(centre_error(np.tensordot(weights[row, :, task], blobs, 1), labelled_parts(scenes, scene, task)))
     return float(np.mean(errors))
 
 
@@ -94,6 +100,7 @@ def main() -> None:
     parser.add_argument("--mae-checkpoint", default=None, help="the MAE pretraining run's last.ckpt")
     parser.add_argument("--data-dir", default="data/adl_1200_128")
     parser.add_argument("--num-scenes", type=int, default=1200)
+    parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--eval-scenes", type=int, default=100)
     parser.add_argument("--steps", type=int, default=1500, help="probe training steps (batch 1024 tokens)")
     parser.add_argument("--threads", type=int, default=2)
@@ -101,29 +108,27 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     config = yaml.safe_load((REPO / "configs" / "affordance_cpu" / "pt_deep.yaml").read_text())["model"]["init_args"]
-    vit_sizes = dict(width=config["vit_width"], depth=config["vit_depth"], heads=config["vit_heads"],
-                     patch_size=config["patch_size"])
-    data = ADLAffordanceDataModule(data_dir=args.data_dir, num_scenes=args.num_scenes, seed=0, image_size=128)
-    data.setup("fit")
+    data = held_out(args)
     train_ids = sorted({s for s, _ in data.train_set.items})
-    eval_ids = sorted({s for s, _ in data.val_set.items})[: args.eval_scenes]
+    eval_ids = sorted({s for s, _ in data.val_set.items})
     scenes = data.scenes
-    size, patch = data.image_size, vit_sizes["patch_size"]
+    size, patch = data.image_size, config["patch_size"]
     grid = size // patch
-    images = {name: torch.stack([scenes.rgb(s) for s in ids]) for name, ids in (("train", train_ids), ("eval", eval_ids))}
-    labels = {"train": patch_labels(scenes, train_ids, grid, patch), "eval": patch_labels(scenes, eval_ids, grid, patch)}
+    train_images = torch.stack([scenes.rgb(s) for s in train_ids])
+    eval_images = torch.stack([scenes.rgb(s) for s in eval_ids])
+    train_labels, eval_labels = patch_labels(scenes, train_ids, grid, patch), patch_labels(scenes, eval_ids, grid, patch)
     blobs = patch_blobs(grid, patch)
 
     def vit_tokens(checkpoint: str | None):
+        """Final-layer patch tokens of the config's ViT, built and fed as AffordanceModule does."""
         torch.manual_seed(0)
-        vit = create_vit(config["vit_name"], checkpoint=checkpoint, image_size=size, **vit_sizes).eval()
-        pixel_cfg = getattr(vit, "pretrained_cfg", None) or {}  # AffordanceModule's input normalisation
-        mean = torch.tensor(pixel_cfg.get("mean", (0.485, 0.456, 0.406))).view(1, 3, 1, 1)
-        std = torch.tensor(pixel_cfg.get("std", (0.229, 0.224, 0.225))).view(1, 3, 1, 1)
+        model = AffordanceModule(**{**config, "vit_checkpoint": checkpoint}, image_size=size).eval()
+        vit = model.method.vit
 
         @torch.no_grad()
         def extract(x: torch.Tensor) -> torch.Tensor:
-            chunks = [vit.forward_features((x[i:i + 100] - mean) / std) for i in range(0, len(x), 100)]
+            chunks = [vit.forward_features((x[i:i + 100] - model.pixel_mean) / model.pixel_std)
+                      for i in range(0, len(x), 100)]
             return torch.cat(chunks)[:, vit.num_prefix_tokens:]
 
         return extract
@@ -140,11 +145,10 @@ def main() -> None:
           f"{grid}x{grid} patches of {patch} px")
     print("\n| patch tokens | probe AP | top patch holds a part | centre error of probe maps (px) |")
     print("|---|---:|---:|---:|")
-    oracle = maps_centre_error(labels["eval"], blobs, scenes, eval_ids)
+    oracle = maps_centre_error(eval_labels, blobs, scenes, eval_ids)
     for name, extract in features.items():
-        train_x, eval_x = extract(images["train"]), extract(images["eval"])
-        p = probe(train_x, labels["train"], eval_x, args.steps, seed=0)
-        y = labels["eval"]
+        p = probe(extract(train_images), train_labels, extract(eval_images), args.steps, seed=0)
+        y = eval_labels
         ap = np.mean([average_precision_score(y[:, :, t].ravel(), p[:, :, t].ravel()) for t in range(len(TASKS))])
         top = np.mean([y[np.arange(len(eval_ids)), p[:, :, t].argmax(1), t].mean() for t in range(len(TASKS))])
         print(f"| {name} | {ap:.3f} | {top:.3f} | {maps_centre_error(p, blobs, scenes, eval_ids):.2f} |", flush=True)
