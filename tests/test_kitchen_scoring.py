@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from affordflow.envs.kitchen import (ALL_TASKS, TASK_GOALS, TASK_QPOS_INDICES, TASKS, KitchenEnv,
                                      completion_rates, goal_vector, kitchen_n_success)
@@ -116,8 +117,6 @@ class ReplayActions:
         self.actions, self.next = actions, 0
 
     def predict_action(self, obs, generator=None):
-        import torch
-
         chunk = self.actions[self.next:self.next + self.n_action_steps]
         chunk = np.concatenate([chunk, np.zeros((self.n_action_steps - len(chunk), chunk.shape[1]))])
         self.next += self.n_action_steps
