@@ -6,7 +6,7 @@ The CPU affordance models all land 3-5 px below the per-task-mean reference
 (docs/affordance.md). This asks where the limit is, with the affordance datamodule's split
 (training scenes / the first --eval-scenes held-out scenes, all 10 tasks):
 
-- "patch labels": the ground truth reduced to the 8x8 patch grid (a Gaussian blob at the
+- "patch labels": the ground truth reduced to the patch grid (8x8 for 16-px patches) (a Gaussian blob at the
   centre of every patch holding a labelled part) -- what a model that recognises the right
   patches, and nothing finer, would score;
 - a probe per feature set: a 2-layer MLP on each frozen patch token alone, 10 outputs (does
@@ -104,10 +104,14 @@ def main() -> None:
     parser.add_argument("--eval-scenes", type=int, default=100)
     parser.add_argument("--steps", type=int, default=1500, help="probe training steps (batch 1024 tokens)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--patch-size", type=int, default=None,
+                        help="the ViT's patch size (default: the CPU config's); must match --mae-checkpoint's")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     config = yaml.safe_load((REPO / "configs" / "affordance_cpu" / "pt_deep.yaml").read_text())["model"]["init_args"]
+    if args.patch_size:
+        config["patch_size"] = args.patch_size
     data = held_out(args)
     train_ids = sorted({s for s, _ in data.train_set.items})
     eval_ids = sorted({s for s, _ in data.val_set.items})
