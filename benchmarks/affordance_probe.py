@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from affordance_table import held_out  # noqa: E402  (the table's split and held-out scenes)
+from affordance_table import add_held_out_arguments, held_out  # noqa: E402  (the table's split and held-out scenes)
 
 from affordflow.metrics.heatmap import centre_error  # noqa: E402
 from affordflow.peft import AffordanceModule  # noqa: E402
@@ -98,10 +98,7 @@ def probe(train_x: torch.Tensor, train_y: np.ndarray, eval_x: torch.Tensor, step
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mae-checkpoint", default=None, help="the MAE pretraining run's last.ckpt")
-    parser.add_argument("--data-dir", default="data/adl_1200_128")
-    parser.add_argument("--num-scenes", type=int, default=1200)
-    parser.add_argument("--image-size", type=int, default=128)
-    parser.add_argument("--eval-scenes", type=int, default=100)
+    add_held_out_arguments(parser)
     parser.add_argument("--steps", type=int, default=1500, help="probe training steps (batch 1024 tokens)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--patch-size", type=int, default=None,

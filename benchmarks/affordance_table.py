@@ -83,6 +83,14 @@ def latest_checkpoint(out: Path, row: str) -> Path:
     raise FileNotFoundError(f"no checkpoint under {out / row}")
 
 
+def add_held_out_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options `held_out` reads (the dataset and how many held-out scenes to score)."""
+    parser.add_argument("--data-dir", default="data/adl_1200_128")
+    parser.add_argument("--num-scenes", type=int, default=1200)
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--eval-scenes", type=int, default=100, help="held-out scenes evaluated (x10 tasks)")
+
+
 def held_out(args: argparse.Namespace) -> ADLAffordanceDataModule:
     data = ADLAffordanceDataModule(data_dir=args.data_dir, num_scenes=args.num_scenes, seed=0,
                                    image_size=args.image_size, batch_size=50)
@@ -171,11 +179,8 @@ def main() -> None:
     parser.add_argument("--rows", default="pt_deep,pt_deep_random,decoder_only,pt_shallow",
                         help=f"comma-separated, of: {', '.join(ROWS)}")
     parser.add_argument("--mae-checkpoint", default=None, help="the MAE pretraining run's last.ckpt")
-    parser.add_argument("--data-dir", default="data/adl_1200_128")
-    parser.add_argument("--num-scenes", type=int, default=1200)
-    parser.add_argument("--image-size", type=int, default=128)
+    add_held_out_arguments(parser)
     parser.add_argument("--max-steps", type=int, default=300)
-    parser.add_argument("--eval-scenes", type=int, default=100, help="held-out scenes evaluated (x10 tasks)")
     parser.add_argument("--out", default="outputs/affordance_table")
     parser.add_argument("--retrain", action="store_true", help="train rows already in results.json again")
     parser.add_argument("--tag", default="", help="store the rows as <row>@<tag> (a variant: other steps or "

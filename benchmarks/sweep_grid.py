@@ -26,7 +26,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from affordance_table import evaluate_checkpoint, held_out, latest_checkpoint  # noqa: E402
+from affordance_table import add_held_out_arguments, evaluate_checkpoint, held_out, latest_checkpoint  # noqa: E402
 
 from affordflow.sweep_commands import agent_command, grid  # noqa: E402
 
@@ -92,10 +92,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     parser.add_argument("sweeps", nargs="+", type=Path, help="grid sweep files")
     parser.add_argument("--max-steps", type=int, default=150)
-    parser.add_argument("--eval-scenes", type=int, default=100)
-    parser.add_argument("--data-dir", default="data/adl_1200_128")
-    parser.add_argument("--num-scenes", type=int, default=1200)
-    parser.add_argument("--image-size", type=int, default=128)
+    add_held_out_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("outputs/sweep_grid"))
     parser.add_argument("--plot", type=Path, default=Path("docs/images/affordance_sweeps.png"))
     args = parser.parse_args()
