@@ -160,18 +160,25 @@ def print_table(results: dict, image_size: int) -> None:
         label = ROWS[row][2] + (f" [{tag}]" if tag else "")
         print(f"| {label} | {r['learnable_params'] / 1e6:.2f}M | {r['mse'] * 1e3:.3f} | {r['centre_px']:.2f} | "
               f"{r['centre_px'] * scale:.2f} | {r['steps']} | {r['train_s'] / 60:.1f} min |")
-    rows = results.get("rows", {})
     print()
-    if "pt_deep" in rows and "per_task_mean" in refs:
-        target = refs["per_task_mean"]["centre_px"] / 3
-        got = rows["pt_deep"]["centre_px"]
-        print(f"target PT-deep centre error <= 1/3 of per-task mean ({target:.2f} px): {got:.2f} px -> "
-              f"{'reached' if got <= target else 'NOT reached'}")
-    for better, worse in ORDERINGS:
-        if better in rows and worse in rows:
-            a, b = rows[better]["centre_px"], rows[worse]["centre_px"]
-            print(f"ordering {ROWS[better][2]} < {ROWS[worse][2]} (centre error): {a:.2f} vs {b:.2f} -> "
-                  f"{'holds' if a < b else 'does NOT hold'}")
+    # the target and orderings, once per family of rows: the untagged rows, then each tag
+    # (a variant such as other steps or the image-guided decoder) among its own rows
+    tags = sorted({key.partition("@")[2] for key in results.get("rows", {})})
+    for tag in tags:
+        suffix = f"@{tag}" if tag else ""
+        rows = {key[: len(key) - len(suffix)]: r for key, r in results["rows"].items()
+                if key.partition("@")[2] == tag}
+        family = f" [{tag}]" if tag else ""
+        if "pt_deep" in rows and "per_task_mean" in refs:
+            target = refs["per_task_mean"]["centre_px"] / 3
+            got = rows["pt_deep"]["centre_px"]
+            print(f"target PT-deep{family} centre error <= 1/3 of per-task mean ({target:.2f} px): {got:.2f} px -> "
+                  f"{'reached' if got <= target else 'NOT reached'}")
+        for better, worse in ORDERINGS:
+            if better in rows and worse in rows:
+                a, b = rows[better]["centre_px"], rows[worse]["centre_px"]
+                print(f"ordering{family} {ROWS[better][2]} < {ROWS[worse][2]} (centre error): {a:.2f} vs {b:.2f} -> "
+                      f"{'holds' if a < b else 'does NOT hold'}")
 
 
 def main() -> None:
@@ -184,7 +191,8 @@ def main() -> None:
     parser.add_argument("--out", default="outputs/affordance_table")
     parser.add_argument("--retrain", action="store_true", help="train rows already in results.json again")
     parser.add_argument("--tag", default="", help="store the rows as <row>@<tag> (a variant: other steps or "
-                        "options after --), beside the untagged rows; the target and orderings use untagged rows")
+                        "options after --), beside the untagged rows; the target and orderings are checked "
+                        "within each tag's rows")
     parser.add_argument("--table-only", action="store_true", help="print results.json, train nothing")
     parser.add_argument("extra", nargs="*", help="more options for every fit, after --")
     args = parser.parse_args()

@@ -21,6 +21,7 @@ from affordflow.peft.text import CLIPTextLayers
 class AffordanceFeatures:
     tokens: torch.Tensor  # (B, M, D) the whole output sequence (prompts/text + class + image tokens)
     image_tokens: torch.Tensor  # (B, N, D) the tokens of the image patches only, in raster order
+    pixels: torch.Tensor | None = None  # (B, 3, S, S) the normalised input image (the image-guided decoder reads it)
 
 
 class AffordanceMethod(nn.Module):

@@ -4,7 +4,8 @@ Queries are the image-patch tokens (so every query has a place in the image); th
 self-attend and cross-attend to a memory sequence: the whole output sequence (prompt /
 text tokens + class + image tokens, memory='all') or only the image tokens
 (memory='image', the ablation). Each query is then mapped to its patch's pixels, giving
-a (B, S, S) heatmap at the input resolution (224x224 for ViT-B/16).
+a (B, S, S) heatmap at the input resolution (224x224 for ViT-B/16). upsample='image_guided'
+adds upsample.py's image-guided map to that patch map (the decoder then needs the image).
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ import torch
 from torch import nn
 
 from affordflow.peft.base import AffordanceFeatures
+from affordflow.peft.upsample import ImageGuidedUpsampler
 
 MEMORY_CHOICES = ("all", "image")
+UPSAMPLE_CHOICES = ("patch", "image_guided")
 
 
 class HeatmapDecoder(nn.Module):
@@ -27,10 +30,13 @@ class HeatmapDecoder(nn.Module):
         heads: int = 8,
         ffn_width: int = 2048,
         memory: str = "all",
+        upsample: str = "patch",
     ):
         super().__init__()
         if memory not in MEMORY_CHOICES:
             raise ValueError(f"decoder memory must be one of {MEMORY_CHOICES}; got {memory!r}")
+        if upsample not in UPSAMPLE_CHOICES:
+            raise ValueError(f"decoder upsample must be one of {UPSAMPLE_CHOICES}; got {upsample!r}")
         self.memory = memory
         self.grid_size = grid_size
         self.patch_size = patch_size
@@ -50,6 +56,7 @@ class HeatmapDecoder(nn.Module):
         # MSE, while a random head's noise would first have to be unlearned (much slower)
         nn.init.zeros_(self.to_pixels.weight)
         nn.init.zeros_(self.to_pixels.bias)
+        self.image_guided = ImageGuidedUpsampler(width) if upsample == "image_guided" else None
 
     def memory_tokens(self, features: AffordanceFeatures) -> torch.Tensor:
         return features.tokens if self.memory == "all" else features.image_tokens
@@ -57,10 +64,15 @@ class HeatmapDecoder(nn.Module):
     def forward(self, features: AffordanceFeatures) -> torch.Tensor:
         queries = self.input_projection(features.image_tokens)
         memory = self.input_projection(self.memory_tokens(features))
-        decoded = self.to_pixels(self.output_norm(self.layer(queries, memory)))  # (B, N, p*p)
+        states = self.output_norm(self.layer(queries, memory))
+        decoded = self.to_pixels(states)  # (B, N, p*p)
         batch, g, p = decoded.shape[0], self.grid_size, self.patch_size
         if decoded.shape[1] != g * g:
             raise ValueError(f"expected {g * g} image tokens for a {g}x{g} patch grid, got {decoded.shape[1]}")
         # (B, gy, gx, py, px) -> (B, gy, py, gx, px) -> (B, S, S)
-        pixels = decoded.reshape(batch, g, g, p, p).permute(0, 1, 3, 2, 4)
-        return pixels.reshape(batch, g * p, g * p)
+        heatmap = decoded.reshape(batch, g, g, p, p).permute(0, 1, 3, 2, 4).reshape(batch, g * p, g * p)
+        if self.image_guided is not None:
+            if features.pixels is None:
+                raise ValueError("decoder upsample 'image_guided' needs the image: AffordanceFeatures.pixels is unset")
+            heatmap = heatmap + self.image_guided(states, features.pixels, g)
+        return heatmap

@@ -69,6 +69,7 @@ class AffordanceModule(L.LightningModule):
         decoder_heads: int | None = None,
         decoder_ffn: int | None = None,
         decoder_memory: str = "all",
+        decoder_upsample: str = "patch",
         lr: float = 1.5e-4,
         weight_decay: float = 0.05,
         warmup_steps: int = 500,
@@ -93,6 +94,9 @@ class AffordanceModule(L.LightningModule):
                 store the resolved value, so a reload builds the same architecture offline.
             image_size: square input size; filled from the datamodule by `python -m affordflow.fit`.
             decoder_memory: 'all' (prompt/text + image tokens) or 'image' (image tokens only).
+            decoder_upsample: 'patch' (each query maps to its patch's pixels) or 'image_guided'
+                (plus a per-pixel map from a shallow conv net on the image, weighted by the
+                decoder per patch; affordflow/peft/upsample.py).
             warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
                 multiplied by gamma every lr_decay_steps optimizer steps.
             centre_error_per_batch: the GMM centre error (a mixture fit per map) is computed on
@@ -136,7 +140,7 @@ class AffordanceModule(L.LightningModule):
         self.decoder = HeatmapDecoder(
             vision_width=vit.embed_dim, grid_size=grid[0], patch_size=vit.patch_embed.patch_size[0],
             width=sizes["decoder_width"], heads=sizes["decoder_heads"], ffn_width=sizes["decoder_ffn"],
-            memory=decoder_memory,
+            memory=decoder_memory, upsample=decoder_upsample,
         )
         self.loss_name = loss
         if loss == "focal":
@@ -155,7 +159,9 @@ class AffordanceModule(L.LightningModule):
                 f"{tuple(images.shape[-2:])}; set model image_size and data image_size to the same value"
             )
         images = (images - self.pixel_mean) / self.pixel_std
-        return self.method(images, self.method.text.tokenize(texts))
+        features = self.method(images, self.method.text.tokenize(texts))
+        features.pixels = images
+        return features
 
     def forward(self, images: torch.Tensor, texts: list[str]) -> torch.Tensor:
         """(B, 3, S, S) images in [0, 1] + B instructions -> (B, S, S) heatmaps."""
