@@ -1,6 +1,6 @@
 """How well can *any* model trained here localise the ADL affordances? A diagnostic, not a method.
 
-    python benchmarks/affordance_cnn_bound.py --steps 1500
+    python benchmarks/affordance_cnn_bound.py --steps 1200 --eval-every 400   # 25 min on 2 cores
 
 The CPU affordance models (frozen ViT + prompts, docs/affordance.md) sit at 18.5-21 px held-out
 centre error, against a target of 7.83 px. This asks whether that target is reachable by a
@@ -80,15 +80,17 @@ def scene_tensors(data: ADLAffordanceDataModule, scene_ids: list[int]) -> tuple[
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_held_out_arguments(parser)
-    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--steps", type=int, default=1200)
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--lr", type=float, default=2e-3)
-    parser.add_argument("--eval-every", type=int, default=500, help="steps between held-out evaluations")
+    parser.add_argument("--eval-every", type=int, default=400, help="steps between held-out evaluations")
     parser.add_argument("--extra-data-dir", default=None, help="another generated set whose scenes all train")
     parser.add_argument("--extra-scenes", type=int, default=None)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="write the measurements here as JSON")
+    parser.add_argument("--out", default=None, help="write the measurements here as JSON (a new file)")
     args = parser.parse_args()
+    if args.out and Path(args.out).exists():
+        raise SystemExit(f"--out {args.out} already exists; pass a new path (results are never overwritten)")
     torch.manual_seed(args.seed)
 
     data = held_out(args)
