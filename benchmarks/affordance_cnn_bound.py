@@ -70,8 +70,10 @@ class UNet(nn.Module):
         return self.head(x)
 
 
-def scene_tensors(data: ADLAffordanceDataModule, scene_ids: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
-    """(N, 3, S, S) float images and (N, T, S, S) float16 summed heatmaps of every task."""
+def training_tensors(data: ADLAffordanceDataModule) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 3, S, S) float images and (N, T, S, S) float16 summed heatmaps of every task, for
+    the N scenes of the datamodule's training split."""
+    scene_ids = sorted({s for s, _ in data.train_set.items})
     images = torch.stack([data.scenes.rgb(s) for s in scene_ids])
     maps = torch.stack([torch.stack([data.scenes.heatmaps(s, t)[0] for t in range(len(TASKS))]) for s in scene_ids])
     return images, maps.to(torch.float16)
@@ -94,13 +96,12 @@ def main() -> None:
     torch.manual_seed(args.seed)
 
     data = held_out(args)
-    train_scenes = sorted({s for s, _ in data.train_set.items})
-    images, maps = scene_tensors(data, train_scenes)
+    images, maps = training_tensors(data)
     if args.extra_data_dir:
         extra = ADLAffordanceDataModule(data_dir=args.extra_data_dir, num_scenes=args.extra_scenes,
                                         image_size=args.image_size, val_fraction=0.0)
         extra.setup("fit")
-        extra_images, extra_maps = scene_tensors(extra, sorted({s for s, _ in extra.train_set.items}))
+        extra_images, extra_maps = training_tensors(extra)
         images, maps = torch.cat([images, extra_images]), torch.cat([maps, extra_maps])
     print(f"training scenes: {len(images)} (x{len(TASKS)} tasks); held-out maps: {len(data.val_set.items)}", flush=True)
 

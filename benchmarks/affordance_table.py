@@ -163,11 +163,11 @@ def print_table(results: dict, image_size: int) -> None:
     print()
     # the target and orderings, once per family of rows: the untagged rows, then each tag
     # (a variant such as other steps or the image-guided decoder) among its own rows
-    tags = sorted({key.partition("@")[2] for key in results.get("rows", {})})
-    for tag in tags:
-        suffix = f"@{tag}" if tag else ""
-        rows = {key[: len(key) - len(suffix)]: r for key, r in results["rows"].items()
-                if key.partition("@")[2] == tag}
+    families: dict[str, dict[str, dict]] = {}
+    for key, r in results.get("rows", {}).items():
+        row, _, tag = key.partition("@")
+        families.setdefault(tag, {})[row] = r
+    for tag, rows in sorted(families.items()):
         family = f" [{tag}]" if tag else ""
         if "pt_deep" in rows and "per_task_mean" in refs:
             target = refs["per_task_mean"]["centre_px"] / 3
