@@ -36,38 +36,21 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from affordance_table import add_held_out_arguments, evaluate, held_out, references  # noqa: E402
 
 from affordflow.datamodules.adl import ADLAffordanceDataModule  # noqa: E402
+from affordflow.nn.unet2d import UNet2d  # noqa: E402
 from affordflow.sim.adl.tasks import TASKS  # noqa: E402
 
 
-def conv_block(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False), nn.GroupNorm(8, c_out), nn.SiLU(),
-        nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False), nn.GroupNorm(8, c_out), nn.SiLU(),
-    )
-
-
 class UNet(nn.Module):
-    """RGB (B, 3, S, S) -> (B, T, S, S) heatmaps, one channel per task. Four downsamplings
-    (to S/16, the ViT's patch grid) and skip connections back up to full resolution."""
+    """RGB (B, 3, S, S) in [0, 1] -> (B, T, S, S) heatmaps, one channel per task: the shared
+    2-D U-Net (affordflow/nn/unet2d.py; four downsamplings to S/16, the ViT's patch grid, and
+    skip connections back up to full resolution)."""
 
-    def __init__(self, widths: tuple[int, ...] = (16, 32, 64, 128, 192), tasks: int = len(TASKS)):
+    def __init__(self, tasks: int = len(TASKS)):
         super().__init__()
-        self.down = nn.ModuleList([conv_block(3, widths[0])])
-        self.down.extend(conv_block(a, b, stride=2) for a, b in zip(widths[:-1], widths[1:]))
-        self.up = nn.ModuleList(conv_block(b + a, a) for a, b in zip(widths[:-1], widths[1:]))
-        self.head = nn.Conv2d(widths[0], tasks, 1)
+        self.net = UNet2d(3, tasks)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        skips = []
-        x = image - 0.5
-        for block in self.down:
-            x = block(x)
-            skips.append(x)
-        skips.pop()
-        for block in reversed(self.up):
-            skip = skips.pop()
-            x = block(torch.cat([F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False), skip], 1))
-        return self.head(x)
+        return self.net(image - 0.5)
 
 
 def training_tensors(data: ADLAffordanceDataModule) -> tuple[torch.Tensor, torch.Tensor]:
