@@ -63,6 +63,24 @@ def test_split_is_by_scene_and_train_fraction_shrinks_training(data_dir):
     assert {TASKS[t] for _, t in two.train_set.items} == {"feed the human", "comb the hair"}
 
 
+def test_grouped_training_order_keeps_each_scenes_tasks_in_one_batch(data_dir):
+    dm = ADLAffordanceDataModule(data_dir=data_dir, image_size=SIZE, batch_size=2 * len(TASKS), group_tasks_by_scene=True)
+    dm.setup("fit")
+    loader = dm.train_dataloader()
+    sampler = loader.sampler
+    first = list(sampler)
+    assert sorted(first) == list(range(len(dm.train_set)))  # every item once per epoch
+    scenes = [dm.train_set.items[i][0] for i in first]
+    runs = [scenes[i] for i in range(len(scenes)) if i == 0 or scenes[i] != scenes[i - 1]]
+    assert len(runs) == len(set(scenes))  # each scene's items are next to each other
+    assert list(sampler) == first  # seeded: the same epoch gives the same order
+    sampler.set_epoch(1)
+    assert list(sampler) != first
+    batch = next(iter(loader))
+    assert len(batch["text"]) == 2 * len(TASKS) and sorted(set(batch["text"])) == sorted(TASKS)
+    assert len(torch.unique(batch["image"].flatten(1), dim=0)) == 2  # two whole scenes
+
+
 def test_policy_batch_rgb_heatmap_parts_2d(data_dir):
     dm = ADLPolicyDataModule(data_dir=data_dir, image_size=SIZE, batch_size=3, heatmaps="parts", n_waypoints=16)
     batch = first_batch(dm)

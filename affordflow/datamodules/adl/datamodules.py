@@ -30,6 +30,7 @@ from affordflow.conventions import TASK_ID_KEY
 from affordflow.datamodules.adl import storage
 from affordflow.datamodules.adl.heatmap_source import resolve_heatmap_source
 from affordflow.datamodules.adl.labels import part_heatmaps
+from affordflow.datamodules.adl.scene_grouped import SceneGroupedSampler
 from affordflow.sim.adl.camera import project
 from affordflow.sim.adl.tasks import MAX_PARTS, TASKS, check_tasks
 from affordflow.sim.adl.trajectories import resample_path
@@ -238,6 +239,9 @@ class ADLAffordanceDataModule(_ADLDataModule):
 
     `data_dir=None` uses the embedded default (generated once into the cache directory;
     `num_scenes` scenes, default 200). `part_heatmaps=True` adds the ordered per-part maps.
+    `group_tasks_by_scene=True` keeps each training scene's tasks next to each other in the
+    (still shuffled) training order (scene_grouped.py): with batch_size a multiple of the task
+    count, a batch holds whole scenes, and image-only work runs once per scene.
     """
 
     def __init__(
@@ -252,12 +256,26 @@ class ADLAffordanceDataModule(_ADLDataModule):
         train_fraction: float = 1.0,
         tasks: list[str] | None = None,
         part_heatmaps: bool = False,
+        group_tasks_by_scene: bool = False,
     ):
         super().__init__(data_dir, num_scenes, seed, image_size, batch_size, num_workers, val_fraction, train_fraction, tasks)
         self.part_heatmaps = part_heatmaps
+        self.group_tasks_by_scene = group_tasks_by_scene
 
     def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
         return ADLAffordanceDataset(scenes, items, self.part_heatmaps)
+
+    def train_dataloader(self) -> DataLoader:
+        if not self.group_tasks_by_scene:
+            return super().train_dataloader()
+        self.setup("fit")
+        return DataLoader(
+            self.train_set,
+            batch_size=self.batch_size,
+            sampler=SceneGroupedSampler(self.train_set.items, self.seed),
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
 
 
 class ADLPolicyDataset(Dataset):
