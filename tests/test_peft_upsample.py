@@ -68,5 +68,5 @@ def test_tiny_pt_deep_with_the_image_guided_decoder_trains_and_reloads(tmp_path)
 
 
 def test_an_unknown_upsample_choice_is_named():
-    with pytest.raises(ValueError, match=r"decoder upsample must be one of \('patch', 'image_guided'\); got 'bilinear'"):
+    with pytest.raises(ValueError, match=r"decoder upsample must be one of \('patch', 'image_guided', 'mask_embedding'\); got 'bilinear'"):
         AffordanceModule(method="pt_deep", decoder_upsample="bilinear", **TINY)

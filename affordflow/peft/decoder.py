@@ -5,7 +5,9 @@ self-attend and cross-attend to a memory sequence: the whole output sequence (pr
 text tokens + class + image tokens, memory='all') or only the image tokens
 (memory='image', the ablation). Each query is then mapped to its patch's pixels, giving
 a (B, S, S) heatmap at the input resolution (224x224 for ViT-B/16). upsample='image_guided'
-adds upsample.py's image-guided map to that patch map (the decoder then needs the image).
+adds upsample.py's image-guided map to that patch map (the decoder then needs the image);
+'mask_embedding' adds mask_embedding.py's map (a U-Net's per-pixel features read out by one
+text-conditioned vector per row).
 """
 
 from __future__ import annotations
@@ -14,10 +16,11 @@ import torch
 from torch import nn
 
 from affordflow.peft.base import AffordanceFeatures
+from affordflow.peft.mask_embedding import MaskEmbeddingHead
 from affordflow.peft.upsample import ImageGuidedUpsampler
 
 MEMORY_CHOICES = ("all", "image")
-UPSAMPLE_CHOICES = ("patch", "image_guided")
+UPSAMPLE_CHOICES = ("patch", "image_guided", "mask_embedding")
 
 
 class HeatmapDecoder(nn.Module):
@@ -57,6 +60,7 @@ class HeatmapDecoder(nn.Module):
         nn.init.zeros_(self.to_pixels.weight)
         nn.init.zeros_(self.to_pixels.bias)
         self.image_guided = ImageGuidedUpsampler(width) if upsample == "image_guided" else None
+        self.mask_embedding = MaskEmbeddingHead(width) if upsample == "mask_embedding" else None
 
     def memory_tokens(self, features: AffordanceFeatures) -> torch.Tensor:
         return features.tokens if self.memory == "all" else features.image_tokens
@@ -71,8 +75,11 @@ class HeatmapDecoder(nn.Module):
             raise ValueError(f"expected {g * g} image tokens for a {g}x{g} patch grid, got {decoded.shape[1]}")
         # (B, gy, gx, py, px) -> (B, gy, py, gx, px) -> (B, S, S)
         heatmap = decoded.reshape(batch, g, g, p, p).permute(0, 1, 3, 2, 4).reshape(batch, g * p, g * p)
-        if self.image_guided is not None:
+        if self.image_guided is not None or self.mask_embedding is not None:
             if features.pixels is None:
-                raise ValueError("decoder upsample 'image_guided' needs the image: AffordanceFeatures.pixels is unset")
+                raise ValueError("an image-reading decoder upsample needs the image: AffordanceFeatures.pixels is unset")
+        if self.image_guided is not None:
             heatmap = heatmap + self.image_guided(states, features.pixels, g)
+        if self.mask_embedding is not None:
+            heatmap = heatmap + self.mask_embedding(states, features.pixels)
         return heatmap

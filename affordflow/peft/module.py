@@ -96,7 +96,9 @@ class AffordanceModule(L.LightningModule):
             decoder_memory: 'all' (prompt/text + image tokens) or 'image' (image tokens only).
             decoder_upsample: 'patch' (each query maps to its patch's pixels) or 'image_guided'
                 (plus a per-pixel map from a shallow conv net on the image, weighted by the
-                decoder per patch; affordflow/peft/upsample.py).
+                decoder per patch; affordflow/peft/upsample.py) or 'mask_embedding' (plus a
+                U-Net's per-pixel features read out by one text-conditioned vector per row,
+                1.56M parameters; affordflow/peft/mask_embedding.py).
             warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
                 multiplied by gamma every lr_decay_steps optimizer steps.
             centre_error_per_batch: the GMM centre error (a mixture fit per map) is computed on
