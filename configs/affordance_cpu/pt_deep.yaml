@@ -32,7 +32,7 @@ model:
     decoder_heads: 4
     decoder_ffn: 256
     decoder_memory: all
-    decoder_upsample: patch  # image_guided: configs/affordance_cpu/image_guided.yaml
+    decoder_upsample: patch  # image_guided / mask_embedding: configs/affordance_cpu/{image_guided,mask_embedding}.yaml
     lr: 5.0e-4
     weight_decay: 0.05
     warmup_steps: 30

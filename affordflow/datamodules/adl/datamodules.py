@@ -24,7 +24,7 @@ import lightning as L
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from affordflow.conventions import TASK_ID_KEY
 from affordflow.datamodules.adl import storage
@@ -193,11 +193,12 @@ class _ADLDataModule(L.LightningDataModule):
     def make_dataset(self, scenes: ADLScenes, items: list[tuple[int, int]]) -> Dataset:
         raise NotImplementedError
 
-    def _loader(self, dataset: Dataset, shuffle: bool) -> DataLoader:
+    def _loader(self, dataset: Dataset, shuffle: bool, sampler: Sampler | None = None) -> DataLoader:
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
             shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
         )
@@ -269,13 +270,7 @@ class ADLAffordanceDataModule(_ADLDataModule):
         if not self.group_tasks_by_scene:
             return super().train_dataloader()
         self.setup("fit")
-        return DataLoader(
-            self.train_set,
-            batch_size=self.batch_size,
-            sampler=SceneGroupedSampler(self.train_set.items, self.seed),
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-        )
+        return self._loader(self.train_set, shuffle=False, sampler=SceneGroupedSampler(self.train_set.items, self.seed))
 
 
 class ADLPolicyDataset(Dataset):
