@@ -8,6 +8,8 @@ saved next to its checkpoint, so no held-out scene was seen by either model), th
 trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 3D: cm) of
     flow, ground-truth heatmaps      the policy with the generator's labels
     flow, predicted heatmaps         the same policy, validated on the affordance model's maps
+    flow, trained on predicted       a flow policy trained and validated on the affordance
+                                     model's maps (it learns how far to trust them)
     flow, end to end                 RGB + the task as an embedding, no heatmap
     DDPM-16, ground-truth heatmaps   DDPM sampled with 16 steps
     transformer BC, ground truth     one deterministic prediction
@@ -36,12 +38,14 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_IMAGE_SIZE = 224
-ROWS = [  # label, model, heatmaps used for validation, sampler steps
-    ("flow, ground-truth heatmaps", "flow", "gt", None),
-    ("flow, predicted heatmaps", "flow", "predicted", None),
-    ("flow, end to end (RGB + task)", "flow_e2e", "gt", None),
-    ("DDPM-16, ground-truth heatmaps", "ddpm", "gt", 16),
-    ("transformer BC, ground-truth heatmaps", "bc", "gt", None),
+GT, PREDICTED, TRAINED_ON_PREDICTED = "gt", "predicted", "trained_on_predicted"
+ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted for both), sampler steps
+    ("flow, ground-truth heatmaps", "flow", GT, None),
+    ("flow, predicted heatmaps", "flow", PREDICTED, None),
+    ("flow, trained on predicted heatmaps", "flow", TRAINED_ON_PREDICTED, None),
+    ("flow, end to end (RGB + task)", "flow_e2e", GT, None),
+    ("DDPM-16, ground-truth heatmaps", "ddpm", GT, 16),
+    ("transformer BC, ground-truth heatmaps", "bc", GT, None),
 ]
 BASE = "configs/adl_flow.yaml"
 DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
@@ -194,9 +198,11 @@ def main() -> None:
     results = []
     for label, model, heatmaps, steps in ROWS:
         row = {"method": label}
+        # trained on predicted maps: its saved config validates on them too (one run per affordance model)
+        trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
-            ckpt = train(model, space, work_dir, overrides)
-            datamodule = validation_data(ckpt, str(affordance) if heatmaps == "predicted" else None)
+            ckpt = train(model, space, work_dir, overrides + trained_on)
+            datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
             policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
             row.update(error_columns(error, space, datamodule, args.eval_batches))
@@ -208,10 +214,12 @@ def main() -> None:
     for key in ("error_2d_px", "error_3d_cm"):
         if key not in results[0]:
             continue
-        gt, pred = by[ROWS[0][0]][key], by[ROWS[1][0]][key]
-        e2e, ddpm, bc = by[ROWS[2][0]][key], by[ROWS[3][0]][key], by[ROWS[4][0]][key]
+        gt, pred, trained = (by[label][key] for label, *_ in ROWS[:3])
+        e2e, ddpm, bc = (by[label][key] for label, *_ in ROWS[3:])
         checks[key] = {"predicted <= 1.5 x ground truth": pred <= 1.5 * gt, "predicted < end to end": pred < e2e,
-                       "flow < DDPM < BC": gt < ddpm < bc, "predicted / ground truth": pred / gt}
+                       "trained on predicted <= 1.5 x ground truth": trained <= 1.5 * gt,
+                       "flow < DDPM < BC": gt < ddpm < bc, "predicted / ground truth": pred / gt,
+                       "trained on predicted / ground truth": trained / gt}
     figures = []
     if "2d" in args.spaces:
         flow_2d = train("flow", "2d", work_dir, overrides)
@@ -227,8 +235,9 @@ def main() -> None:
                      f"{cell(row, 'error_3d_cm')} |")
     lines.append("")
     for key, check in checks.items():
-        ratio = check.pop("predicted / ground truth")
-        lines.append(f"{key}: predicted / ground truth = {ratio:.2f}; " +
+        ratio, trained_ratio = check.pop("predicted / ground truth"), check.pop("trained on predicted / ground truth")
+        lines.append(f"{key}: predicted / ground truth = {ratio:.2f}; trained on predicted / ground truth = "
+                     f"{trained_ratio:.2f}; " +
                      "; ".join(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items()))
     text = "\n".join(lines) + "\n"
     (work_dir / "adl_pipeline.md").write_text(text)

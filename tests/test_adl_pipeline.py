@@ -1,0 +1,61 @@
+"""benchmarks/adl_pipeline.py end to end at toy size: every Table 3 row is trained and scored
+on the affordance model's held-out scenes, the trained-on-predicted policy really trains on
+the affordance model's maps, and one overlay per task is written."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import yaml
+
+from affordflow.fit import main as fit
+from affordflow.sim.adl.generate import generate_dataset
+from affordflow.sim.adl.tasks import TASKS
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch):
+    data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
+    monkeypatch.chdir(tmp_path)
+    # the affordance model at half the policies' image size: its maps are resized for them
+    affordance = fit(["--config", str(REPO / "configs" / "adl_affordance_pt_deep_tiny.yaml"), "--trainer.max_steps=2",
+                      "--trainer.callbacks=[]", "--progress_bar.refresh_rate=0", "--trainer.max_epochs=-1",
+                      "--trainer.limit_val_batches=1", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
+                      "--trainer.logger.save_dir=outputs", f"--data.init_args.data_dir={data}",
+                      "--data.init_args.num_scenes=6", "--data.init_args.image_size=48",
+                      "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
+    ckpt = Path(affordance.trainer.log_dir) / "checkpoints" / "last.ckpt"
+
+    spec = importlib.util.spec_from_file_location("adl_pipeline", REPO / "benchmarks" / "adl_pipeline.py")
+    pipeline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pipeline)
+    work, figures = tmp_path / "work", tmp_path / "figures"
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(ckpt), "--work_dir", str(work),
+                                      "--spaces", "2d", "--max_steps", "2", "--train_fraction", "1.0",
+                                      "--eval_batches", "1", "--figures", str(figures)])
+    pipeline.main()
+
+    result = json.loads((work / "adl_pipeline.json").read_text())
+    rows = {row["method"]: row for row in result["rows"]}
+    assert list(rows) == [label for label, *_ in pipeline.ROWS]
+    assert all(row["error_2d_px"] > 0 for row in rows.values())
+    # validated on the same policy's ground-truth and predicted maps: only the heatmap differs
+    assert rows["flow, predicted heatmaps"]["error_2d_px"] != rows["flow, ground-truth heatmaps"]["error_2d_px"]
+    # flow, flow on predicted maps, end to end, DDPM, BC: one run each (2D only here: the 3D
+    # column is the same code with configs/adl/flow_rgbd_3d.yaml, trained in test_adl_table)
+    assert len(list(work.glob("*_2d_*/done"))) == 5
+    (config,) = [path for path in work.glob("flow_2d_*/outputs/*/version_0/config.yaml")
+                 if yaml.safe_load(path.read_text())["data"]["init_args"]["heatmap_source"] != "gt"]
+    assert yaml.safe_load(config.read_text())["data"]["init_args"]["heatmap_source"] == str(ckpt.resolve())
+    assert list(result["checks"]) == ["error_2d_px"]
+    for space_checks in result["checks"].values():
+        assert set(space_checks) == {"predicted <= 1.5 x ground truth", "predicted < end to end",
+                                     "trained on predicted <= 1.5 x ground truth", "flow < DDPM < BC",
+                                     "predicted / ground truth", "trained on predicted / ground truth"}
+    assert len(result["figures"]) == len(TASKS) and all(Path(path).is_file() for path in result["figures"])
+    markdown = (work / "adl_pipeline.md").read_text()
+    assert "| flow, trained on predicted heatmaps |" in markdown and "trained on predicted / ground truth" in markdown
