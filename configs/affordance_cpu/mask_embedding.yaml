@@ -5,7 +5,7 @@
 # once per scene and every task of the scene supervises it. Delta on any CPU Table-1 config;
 # benchmarks/affordance_table.py takes it after `--` for a tagged family of rows
 # (docs/affordance.md). It sets no step count: give the lr decay with the steps, e.g.
-# --trainer.max_steps=1400 --model.init_args.lr_decay_steps=1120 (the measured row: 7.31 px, 20.7 min).
+# --trainer.max_steps=1400 --model.init_args.lr_decay_steps=1120 (measured: 7.31 and 8.74 px in two runs).
 #   python -m affordflow.fit --config configs/affordance_cpu/pt_deep.yaml --config configs/affordance_cpu/mask_embedding.yaml
 #   python -m affordflow.fit --config configs/affordance_cpu/pt_deep.yaml --config configs/affordance_cpu/decoder_only.yaml --config configs/affordance_cpu/mask_embedding.yaml
 model:
