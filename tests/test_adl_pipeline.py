@@ -48,9 +48,10 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
     # flow, flow on predicted maps, end to end, DDPM, BC: one run each (2D only here: the 3D
     # column is the same code with configs/adl/flow_rgbd_3d.yaml, trained in test_adl_table)
     assert len(list(work.glob("*_2d_*/done"))) == 5
-    (config,) = [path for path in work.glob("flow_2d_*/outputs/*/version_0/config.yaml")
-                 if yaml.safe_load(path.read_text())["data"]["init_args"]["heatmap_source"] != "gt"]
-    assert yaml.safe_load(config.read_text())["data"]["init_args"]["heatmap_source"] == str(ckpt.resolve())
+    # the two flow runs: one on the labels, one on the affordance model's maps
+    sources = [yaml.safe_load(path.read_text())["data"]["init_args"]["heatmap_source"]
+               for path in work.glob("flow_2d_*/outputs/*/version_0/config.yaml")]
+    assert sorted(sources) == sorted(["gt", str(ckpt.resolve())])
     assert list(result["checks"]) == ["error_2d_px"]
     for space_checks in result["checks"].values():
         assert set(space_checks) == {"predicted <= 1.5 x ground truth", "predicted < end to end",
