@@ -111,3 +111,22 @@ def test_focal_loss_rewards_sharp_correct_peaks_and_trains_the_module(adl_dir):
     assert losses[-1] < 0.5 * losses[0], losses
     with pytest.raises(ValueError, match="loss must be one of"):
         AffordanceModule(method="pt_deep", loss="l1", **TINY)
+
+
+@pytest.mark.parametrize("method", ["pt_deep", "decoder_only"])
+def test_method_lr_scale_puts_the_method_parameters_in_their_own_group(method):
+    model = AffordanceModule(method=method, lr=1e-3, method_lr_scale=0.1, **TINY)
+    optimizer = model.configure_optimizers()["optimizer"]
+    method_ids = {id(p) for p in model.method.parameters() if p.requires_grad}
+    # initial_lr: the peak, before the warmup factor the scheduler applies at once
+    lr_of = {id(p): group["initial_lr"] for group in optimizer.param_groups for p in group["params"]}
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    assert sorted(lr_of) == sorted(id(p) for p in trainable)  # every trainable weight, once
+    for p in trainable:
+        assert lr_of[id(p)] == pytest.approx(1e-4 if id(p) in method_ids else 1e-3)
+    assert method_ids and all(id(p) not in method_ids for p in model.decoder.parameters())
+
+
+def test_method_lr_scale_rejects_a_non_positive_value():
+    with pytest.raises(ValueError, match="method_lr_scale must be a positive number"):
+        AffordanceModule(method="pt_deep", method_lr_scale=0, **TINY)

@@ -71,6 +71,7 @@ class AffordanceModule(L.LightningModule):
         decoder_memory: str = "all",
         decoder_upsample: str = "patch",
         lr: float = 1.5e-4,
+        method_lr_scale: float = 1.0,
         weight_decay: float = 0.05,
         warmup_steps: int = 500,
         lr_decay_steps: int = 10000,
@@ -99,6 +100,9 @@ class AffordanceModule(L.LightningModule):
                 decoder per patch; affordflow/peft/upsample.py) or 'mask_embedding' (plus a
                 U-Net's per-pixel features read out by one text-conditioned vector per row,
                 1.56M parameters; affordflow/peft/mask_embedding.py).
+            method_lr_scale: the method's trainable parameters (prompts, text layers, adapters,
+                the ViT under full fine-tuning: everything but the decoder) train at
+                lr * method_lr_scale, the decoder at lr.
             warmup_steps, lr_decay_steps, lr_decay_gamma: linear warmup, then the lr is
                 multiplied by gamma every lr_decay_steps optimizer steps.
             centre_error_per_batch: the GMM centre error (a mixture fit per map) is computed on
@@ -110,6 +114,8 @@ class AffordanceModule(L.LightningModule):
         super().__init__()
         if loss not in HEATMAP_LOSSES:
             raise ValueError(f"loss must be one of {HEATMAP_LOSSES}; got {loss!r}")
+        if not (isinstance(method_lr_scale, (int, float)) and method_lr_scale > 0):
+            raise ValueError(f"method_lr_scale must be a positive number; got {method_lr_scale!r}")
         if model_size not in MODEL_SIZES:
             raise ValueError(f"model_size must be one of {sorted(MODEL_SIZES)}; got {model_size!r}")
         self.save_hyperparameters()
@@ -229,8 +235,14 @@ class AffordanceModule(L.LightningModule):
         return self._evaluate(batch, "test")
 
     def configure_optimizers(self):
-        parameters = [p for p in self.parameters() if p.requires_grad]
-        optimizer = torch.optim.AdamW(parameters, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        lr = self.hparams.lr
+        method_parameters = [p for p in self.method.parameters() if p.requires_grad]
+        method_ids = {id(p) for p in method_parameters}
+        other_parameters = [p for p in self.parameters() if p.requires_grad and id(p) not in method_ids]
+        groups = [{"params": other_parameters, "lr": lr}]
+        if method_parameters:  # decoder-only trains none
+            groups.append({"params": method_parameters, "lr": lr * self.hparams.method_lr_scale})
+        optimizer = torch.optim.AdamW(groups, lr=lr, weight_decay=self.hparams.weight_decay)
         warmup, decay_steps, gamma = self.hparams.warmup_steps, self.hparams.lr_decay_steps, self.hparams.lr_decay_gamma
 
         def lr_factor(step: int) -> float:
