@@ -132,8 +132,12 @@ def test_predicted_heatmap_source(data_dir):
             return torch.full((len(texts), *images.shape[-2:]), self.value)
 
     dm = ADLPolicyDataModule(data_dir=data_dir, image_size=SIZE, batch_size=4, heatmap_source="test_constant:0.25")
+    dm.setup("fit")
+    assert calls == []  # a split is predicted when first read, not in setup
     batch = first_batch(dm)
-    assert calls and torch.all(batch["obs"]["image"][:, 0, 3] == 0.25)
+    assert sum(calls) == len(dm.train_set) and torch.all(batch["obs"]["image"][:, 0, 3] == 0.25)
+    dm.val_dataloader(), dm.val_dataloader(), dm.train_dataloader()
+    assert sum(calls) == len(dm.train_set) + len(dm.val_set)  # each split once
     # trained on ground truth, validated on predictions
     mixed = ADLPolicyDataModule(data_dir=data_dir, image_size=SIZE, batch_size=4, val_heatmap_source="test_constant:0.5")
     train, val = first_batch(mixed), first_batch(mixed, "val")

@@ -281,9 +281,22 @@ class ADLPolicyDataset(Dataset):
             np.stack([scenes.trajectory(s, t, w, space) for s, t in items]).astype(np.float32)
         ).reshape(len(items), w, module.action_dim)
         self.predicted: torch.Tensor | None = None  # (N, S, S) from a heatmap predictor
+        # a predictor waiting to run: the maps are made the first time the split is read
+        self.pending_predictor = None
+        self.predict_batch_size = 1
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def use_predictor(self, predictor, batch_size: int) -> None:
+        """Take the heatmaps from `predictor`, predicted on first use (ensure_predicted): a
+        split that is never read, such as an unused validation split, costs nothing."""
+        self.pending_predictor, self.predict_batch_size = predictor, batch_size
+
+    def ensure_predicted(self) -> None:
+        if self.pending_predictor is not None:
+            predictor, self.pending_predictor = self.pending_predictor, None
+            self.predict_heatmaps(predictor, self.predict_batch_size)
 
     def predict_heatmaps(self, predictor, batch_size: int) -> None:
         """Run `predictor` once over every item; its maps replace the ground truth."""
@@ -304,6 +317,7 @@ class ADLPolicyDataset(Dataset):
         self.predicted = torch.cat(maps) if maps else torch.zeros(0)
 
     def __getitem__(self, index: int) -> dict:
+        self.ensure_predicted()
         scene, task = self.items[index]
         channels = [self.scenes.rgb(scene)]
         if self.m.modality == "rgbd":
@@ -326,8 +340,9 @@ class ADLPolicyDataModule(_ADLDataModule):
     modality: "rgb" | "rgbd" (depth channel = metres / DEPTH_MAX_M, clipped to [0, 1]).
     heatmaps: "none" | "sum" (1 channel) | "parts" (MAX_PARTS channels, ordered, zero-padded).
     heatmap_source: "gt" or a predictor spec (see heatmap_source.py), e.g. the path of an
-        affordance checkpoint; predicted maps are computed once in setup, resized from the
-        affordance model's image size to `image_size`, and are one summed map (heatmaps="sum").
+        affordance checkpoint; predicted maps are computed once per split, when the split is
+        first read (a split never read costs nothing), resized from the affordance model's
+        image size to `image_size`, and are one summed map (heatmaps="sum").
     val_heatmap_source: the validation split's source; None (default) = heatmap_source. A policy
         trained on ground truth and validated on predicted heatmaps: heatmap_source="gt",
         val_heatmap_source="<affordance.ckpt>" (configs/adl/flow_val_predicted.yaml).
@@ -388,10 +403,15 @@ class ADLPolicyDataModule(_ADLDataModule):
         if self.train_set is not None:
             return
         super().setup(stage)
+        # resolved now, so that a bad source fails at once; predicted when a split is first read
         sources = {spec: resolve_heatmap_source(spec) for spec in {self.heatmap_source, self.val_heatmap_source}}
         for dataset, spec in ((self.train_set, self.heatmap_source), (self.val_set, self.val_heatmap_source)):
             if sources[spec] is not None:
-                dataset.predict_heatmaps(sources[spec], self.batch_size)
+                dataset.use_predictor(sources[spec], self.batch_size)
+
+    def _loader(self, dataset: Dataset, shuffle: bool, sampler: Sampler | None = None) -> DataLoader:
+        dataset.ensure_predicted()  # here, in the main process: loader workers get the maps made
+        return super()._loader(dataset, shuffle, sampler)
 
     def get_normalizer_data(self) -> dict[str, torch.Tensor]:
         """{"action": (N, W, D)}: every training trajectory, raw units (pixels or metres).
