@@ -80,13 +80,15 @@ def train(model: str, space: str, work_dir: Path, overrides: list[str], deltas: 
     """Train `model` in `space` once with the shipped configs (BASE + `deltas[model]`, default
     DELTAS); later calls reuse the run.
 
-    Each run lives in `work_dir/<model>_<space>_<hash of configs and overrides>/outputs/<run>/version_0/`. A run killed
-    midway resumes exactly from its last.ckpt (saved every 500 steps) on the next call;
-    a `done` file marks a finished one.
+    Each run lives in `work_dir/<model>_<space>_<hash>/outputs/<run>/version_0/`, the hash of
+    the config paths, their text and the overrides. A run killed midway resumes exactly from
+    its last.ckpt (saved every 500 steps) on the next call; a `done` file marks a finished one.
     """
     configs = [BASE, *(deltas or DELTAS)[model]] + ([DELTA_3D] if space == "3d" else [])
-    # one folder per (configs, overrides): other data or steps never reuse a run
-    key = hashlib.sha1(json.dumps([configs, overrides]).encode()).hexdigest()[:8]
+    # one folder per (configs and their contents, overrides): an edited config, other data or
+    # other steps never reuse a run
+    contents = [(ROOT / config).read_text() for config in configs]
+    key = hashlib.sha1(json.dumps([configs, contents, overrides]).encode()).hexdigest()[:8]
     run_dir = work_dir / f"{model}_{space}_{key}"
     done = run_dir / "done"
     checkpoints = sorted(run_dir.glob("outputs/*/version_*/checkpoints/last.ckpt"))

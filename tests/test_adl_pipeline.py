@@ -18,6 +18,35 @@ from affordflow.sim.adl.tasks import TASKS
 REPO = Path(__file__).resolve().parents[1]
 
 
+def load_pipeline():
+    spec = importlib.util.spec_from_file_location("adl_pipeline", REPO / "benchmarks" / "adl_pipeline.py")
+    pipeline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pipeline)
+    return pipeline
+
+
+def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkeypatch):
+    pipeline = load_pipeline()
+    (tmp_path / "configs" / "adl").mkdir(parents=True)
+    for config in (pipeline.BASE, *pipeline.DELTAS["ddpm"]):
+        (tmp_path / config).write_text("model: {}\n")
+    monkeypatch.setattr(pipeline, "ROOT", tmp_path)
+    trained = []
+
+    def fake_fit(command, cwd, **kwargs):  # what affordflow.fit leaves behind: a last.ckpt
+        trained.append(cwd)
+        (Path(cwd) / "outputs" / "run" / "version_0" / "checkpoints").mkdir(parents=True)
+        (Path(cwd) / "outputs" / "run" / "version_0" / "checkpoints" / "last.ckpt").write_text("")
+        return pipeline.subprocess.CompletedProcess(command, 0)
+
+    monkeypatch.setattr(pipeline.subprocess, "run", fake_fit)
+    first = pipeline.train("ddpm", "2d", tmp_path / "work", ["--trainer.max_steps=2"])
+    assert pipeline.train("ddpm", "2d", tmp_path / "work", ["--trainer.max_steps=2"]) == first
+    (tmp_path / pipeline.DELTAS["ddpm"][0]).write_text("model: {init_args: {sampler: ddim}}\n")
+    second = pipeline.train("ddpm", "2d", tmp_path / "work", ["--trainer.max_steps=2"])
+    assert second != first and len(trained) == 2  # the edited config trained anew
+
+
 def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch):
     data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
     monkeypatch.chdir(tmp_path)
@@ -30,9 +59,7 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
                       "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
     ckpt = Path(affordance.trainer.log_dir) / "checkpoints" / "last.ckpt"
 
-    spec = importlib.util.spec_from_file_location("adl_pipeline", REPO / "benchmarks" / "adl_pipeline.py")
-    pipeline = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pipeline)
+    pipeline = load_pipeline()
     work, figures = tmp_path / "work", tmp_path / "figures"
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(ckpt), "--work_dir", str(work),
                                       "--spaces", "2d", "--max_steps", "2", "--train_fraction", "1.0",
