@@ -39,15 +39,42 @@ def test_flow_solvers_integrate_a_known_field(solver):
     assert sampler.last_nfe >= (3 if solver == "euler" else 2)
 
 
+@pytest.mark.parametrize("steps", [1, 3, 16])
+def test_flow_sample_prediction_walks_straight_to_the_predicted_chunk(steps):
+    # a network that always predicts the chunk c: every Euler step heads for c and the last lands on it
+    target = torch.linspace(-1, 1, HORIZON)[None, :, None].expand(2, HORIZON, ACTION_DIM)
+
+    class Predicts(torch.nn.Module):
+        def forward(self, x, t, cond):
+            return target.clone()
+
+    sampler = SAMPLERS.build("flow", {"prediction": "sample", "num_inference_steps": steps})
+    x = sampler.sample(Predicts(), (2, HORIZON, ACTION_DIM), torch.zeros(2, COND_DIM))
+    torch.testing.assert_close(x, target, atol=1e-5, rtol=0)
+
+
+def test_flow_sample_prediction_regresses_the_clean_chunk():
+    # the loss compares the network's output with x1 itself: a network that outputs x1 has loss 0
+    target = torch.randn(4, HORIZON, ACTION_DIM)
+
+    class Oracle(torch.nn.Module):
+        def forward(self, x, t, cond):
+            return target
+
+    assert SAMPLERS.build("flow", {"prediction": "sample"}).loss(Oracle(), target, torch.zeros(4, COND_DIM)) == 0
+
+
 def test_unknown_solver_is_a_clear_error():
     with pytest.raises(ValueError, match="choose one of"):
         SAMPLERS.build("flow", {"solver": "rk45"})
+    with pytest.raises(ValueError, match="unknown prediction"):
+        SAMPLERS.build("flow", {"prediction": "epsilon"})
 
 
-def train_bimodal(name: str, steps: int = 300):
+def train_bimodal(name: str, steps: int = 300, kwargs: dict | None = None):
     """Constant condition; half the demonstrations go up (+0.8), half go down (-0.8)."""
     torch.manual_seed(0)
-    sampler = SAMPLERS.build(name, {})
+    sampler = SAMPLERS.build(name, kwargs or {})
     network = tiny_unet()
     optimizer = torch.optim.Adam(network.parameters(), lr=3e-3)
     cond = torch.zeros(64, COND_DIM)
@@ -63,8 +90,9 @@ def train_bimodal(name: str, steps: int = 300):
     return samples.mean(dim=(1, 2))
 
 
-def test_flow_reproduces_both_modes_regression_averages():
-    flow_means = train_bimodal("flow")
+@pytest.mark.parametrize("prediction", ["velocity", "sample"])
+def test_flow_reproduces_both_modes_regression_averages(prediction):
+    flow_means = train_bimodal("flow", kwargs={"prediction": prediction})
     up, down = (flow_means > 0.5).float().mean(), (flow_means < -0.5).float().mean()
     assert up > 0.25 and down > 0.25, f"flow lost a mode: {up:.2f} up, {down:.2f} down"
     assert (flow_means.abs() < 0.3).float().mean() < 0.15, "flow samples sit between the modes"

@@ -6,6 +6,12 @@ v = x1 - x0 at (x_t, t).
 Sampling: start from x0 ~ N(0, I) (the same distribution as in training) and integrate
 dx/dt = v(x, t) from t = 0 to t = 1 with Euler or midpoint at any step count, or with
 an adaptive Dormand-Prince solver (torchdiffeq) that picks its own steps.
+
+`prediction: sample` keeps the path and the ODE but lets the network predict the clean
+chunk x1 instead of the velocity (the x0-prediction of diffusion, "sample" in diffusers;
+Li & He 2025 argue for it): the loss is the MSE on x1, and the velocity at (x_t, t) is
+(x1_hat - x_t) / (1 - t). On the same path, the velocity error is the x1 error / (1 - t),
+so the velocity loss weighs the data end of the path more.
 """
 
 from __future__ import annotations
@@ -20,6 +26,9 @@ from .base import Sampler, check_steps, randn, time_column
 
 SOLVERS = ("euler", "midpoint", "dopri5")
 TIME_DISTRIBUTIONS = ("uniform", "logit_normal", "beta")
+PREDICTIONS = ("velocity", "sample")
+# sample prediction divides by the time left, 1 - t; an adaptive solver may ask at t = 1
+MIN_TIME_LEFT = 1e-3
 
 
 @SAMPLERS.register("flow")
@@ -34,6 +43,8 @@ class FlowMatching(Sampler):
         logit_normal_mean, logit_normal_std: t = sigmoid(N(mean, std)) for logit_normal.
         beta_alpha, beta_beta: t ~ Beta(alpha, beta) for beta (alpha > beta favours t near 1, the data end).
         rtol, atol: dopri5 tolerances.
+        prediction: what the network outputs: velocity (x1 - x0, Algorithm 1 of the paper) |
+            sample (the clean chunk x1; the velocity is derived from it).
     """
 
     def __init__(
@@ -47,8 +58,12 @@ class FlowMatching(Sampler):
         beta_beta: float = 1.0,
         rtol: float = 1e-4,
         atol: float = 1e-4,
+        prediction: str = "velocity",
     ):
         super().__init__()
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"flow: unknown prediction {prediction!r}; choose one of {PREDICTIONS}")
+        self.prediction = prediction
         if solver not in SOLVERS:
             raise ValueError(f"flow: unknown solver {solver!r}; choose one of {SOLVERS}")
         if time_distribution not in TIME_DISTRIBUTIONS:
@@ -81,8 +96,9 @@ class FlowMatching(Sampler):
         t = self.sample_time(x1.shape[0], x1)
         t_ = time_column(t, x1)
         x_t = t_ * x1 + (1.0 - t_) * x0
-        velocity = x1 - x0
-        return F.mse_loss(network(x_t, t, cond), velocity)
+        if self.prediction == "sample":
+            return F.mse_loss(network(x_t, t, cond), x1)
+        return F.mse_loss(network(x_t, t, cond), x1 - x0)
 
     @torch.no_grad()
     def sample(self, network, shape, cond, num_steps=None, generator=None):
@@ -96,7 +112,10 @@ class FlowMatching(Sampler):
 
         def velocity(t: float | torch.Tensor, x: torch.Tensor) -> torch.Tensor:
             self.last_nfe += 1
-            return network(x, torch.full((batch,), float(t), device=x.device, dtype=x.dtype), cond)
+            output = network(x, torch.full((batch,), float(t), device=x.device, dtype=x.dtype), cond)
+            if self.prediction == "sample":  # the straight line from x to the predicted chunk
+                return (output - x) / max(1.0 - float(t), MIN_TIME_LEFT)
+            return output
 
         self.last_nfe = 0
         if self.solver == "dopri5":
