@@ -212,7 +212,7 @@ def main() -> None:
         results.append(row)
 
     by = {row["method"]: row for row in results}
-    checks = {}
+    checks, ratios = {}, {}
     for key in ("error_2d_px", "error_3d_cm"):
         if key not in results[0]:
             continue
@@ -220,15 +220,15 @@ def main() -> None:
         e2e, ddpm, bc = (by[label][key] for label, *_ in ROWS[3:])
         checks[key] = {"predicted <= 1.5 x ground truth": pred <= 1.5 * gt, "predicted < end to end": pred < e2e,
                        "trained on predicted <= 1.5 x ground truth": trained <= 1.5 * gt,
-                       "flow < DDPM < BC": gt < ddpm < bc, "predicted / ground truth": pred / gt,
-                       "trained on predicted / ground truth": trained / gt}
+                       "flow < DDPM < BC": gt < ddpm < bc}
+        ratios[key] = {"predicted / ground truth": pred / gt, "trained on predicted / ground truth": trained / gt}
     figures = []
     if "2d" in args.spaces:
         flow_2d = train("flow", "2d", work_dir, overrides)
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
     work_dir.mkdir(parents=True, exist_ok=True)
-    (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "figures": figures,
-                                                             "overrides": overrides}, indent=1))
+    (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,
+                                                             "figures": figures, "overrides": overrides}, indent=1))
     size = results[0].get("image_size", "?")
     lines = [f"| method | 2D error (px at {size}) | 2D error (scaled to 224 px) | 3D error (cm) |", "|---|---|---|---|"]
     cell = lambda row, key: f"{row[key]:.2f}" if key in row else "-"  # noqa: E731
@@ -237,10 +237,8 @@ def main() -> None:
                      f"{cell(row, 'error_3d_cm')} |")
     lines.append("")
     for key, check in checks.items():
-        ratio, trained_ratio = check.pop("predicted / ground truth"), check.pop("trained on predicted / ground truth")
-        lines.append(f"{key}: predicted / ground truth = {ratio:.2f}; trained on predicted / ground truth = "
-                     f"{trained_ratio:.2f}; " +
-                     "; ".join(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items()))
+        lines.append("; ".join([f"{key}: " + "; ".join(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
+                                *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]))
     text = "\n".join(lines) + "\n"
     (work_dir / "adl_pipeline.md").write_text(text)
     print(text)

@@ -9,6 +9,7 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 from affordflow.fit import main as fit
@@ -79,11 +80,13 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
     sources = [yaml.safe_load(path.read_text())["data"]["init_args"]["heatmap_source"]
                for path in work.glob("flow_2d_*/outputs/*/version_0/config.yaml")]
     assert sorted(sources) == sorted(["gt", str(ckpt.resolve())])
-    assert list(result["checks"]) == ["error_2d_px"]
-    for space_checks in result["checks"].values():
-        assert set(space_checks) == {"predicted <= 1.5 x ground truth", "predicted < end to end",
-                                     "trained on predicted <= 1.5 x ground truth", "flow < DDPM < BC",
-                                     "predicted / ground truth", "trained on predicted / ground truth"}
+    assert list(result["checks"]) == list(result["ratios"]) == ["error_2d_px"]
+    assert set(result["checks"]["error_2d_px"]) == {"predicted <= 1.5 x ground truth", "predicted < end to end",
+                                                    "trained on predicted <= 1.5 x ground truth", "flow < DDPM < BC"}
+    ratios = result["ratios"]["error_2d_px"]
+    assert ratios["predicted / ground truth"] == pytest.approx(
+        rows["flow, predicted heatmaps"]["error_2d_px"] / rows["flow, ground-truth heatmaps"]["error_2d_px"])
+    assert set(ratios) == {"predicted / ground truth", "trained on predicted / ground truth"}
     assert len(result["figures"]) == len(TASKS) and all(Path(path).is_file() for path in result["figures"])
     markdown = (work / "adl_pipeline.md").read_text()
     assert "| flow, trained on predicted heatmaps |" in markdown and "trained on predicted / ground truth" in markdown
