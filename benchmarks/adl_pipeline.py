@@ -2,6 +2,7 @@
 
     python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu_pt_deep/version_0/checkpoints/last.ckpt \\
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
+        [--prediction shipped|sample]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
 saved next to its checkpoint, so no held-out scene was seen by either model), the
@@ -51,6 +52,16 @@ BASE = "configs/adl_flow.yaml"
 DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
           "bc": ["configs/adl/bc.yaml"]}
 DELTA_3D = "configs/adl/flow_rgbd_3d.yaml"
+# --prediction sample: flow and DDPM networks predict the clean chunk (the shipped configs:
+# velocity and noise, as in the paper and Diffusion Policy); BC predicts it anyway
+SAMPLE_PREDICTION = {"flow": "--model.init_args.sampler_kwargs.prediction=sample",
+                     "flow_e2e": "--model.init_args.sampler_kwargs.prediction=sample",
+                     "ddpm": "--model.init_args.sampler_kwargs.prediction_type=sample"}
+
+
+def prediction_overrides(model: str, prediction: str) -> list[str]:
+    """The fit options for `model` under --prediction (none for the shipped configs, or for BC)."""
+    return [SAMPLE_PREDICTION[model]] if prediction == "sample" and model in SAMPLE_PREDICTION else []
 
 
 def affordance_data(ckpt: Path) -> dict:
@@ -185,6 +196,9 @@ def main() -> None:
                         help="fraction of the affordance model's training scenes the policies train on")
     parser.add_argument("--eval_batches", type=int, default=None,
                         help="evaluate on the first N held-out batches only (default: all held-out scenes)")
+    parser.add_argument("--prediction", choices=("shipped", "sample"), default="shipped",
+                        help="what the flow and DDPM networks predict: as the configs ship (velocity, noise) "
+                             "or the clean chunk (sample)")
     parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
     args = parser.parse_args()
     start = time.perf_counter()
@@ -197,13 +211,16 @@ def main() -> None:
 
     from affordflow.policies import Policy
 
+    def prediction(model: str) -> list[str]:
+        return prediction_overrides(model, args.prediction)
+
     results = []
     for label, model, heatmaps, steps in ROWS:
         row = {"method": label}
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
-            ckpt = train(model, space, work_dir, overrides + trained_on)
+            ckpt = train(model, space, work_dir, overrides + prediction(model) + trained_on)
             datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
             policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
@@ -224,11 +241,12 @@ def main() -> None:
         ratios[key] = {"predicted / ground truth": pred / gt, "trained on predicted / ground truth": trained / gt}
     figures = []
     if "2d" in args.spaces:
-        flow_2d = train("flow", "2d", work_dir, overrides)
+        flow_2d = train("flow", "2d", work_dir, overrides + prediction("flow"))
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
     work_dir.mkdir(parents=True, exist_ok=True)
     (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,
-                                                             "figures": figures, "overrides": overrides}, indent=1))
+                                                             "figures": figures, "overrides": overrides,
+                                                             "prediction": args.prediction}, indent=1))
     size = results[0].get("image_size", "?")
     lines = [f"| method | 2D error (px at {size}) | 2D error (scaled to 224 px) | 3D error (cm) |", "|---|---|---|---|"]
     cell = lambda row, key: f"{row[key]:.2f}" if key in row else "-"  # noqa: E731

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -90,3 +91,16 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
     assert len(result["figures"]) == len(TASKS) and all(Path(path).is_file() for path in result["figures"])
     markdown = (work / "adl_pipeline.md").read_text()
     assert "| flow, trained on predicted heatmaps |" in markdown and "trained on predicted / ground truth" in markdown
+
+
+def test_sample_prediction_overrides_keep_each_configs_other_sampler_options():
+    pipeline = load_pipeline()
+    assert pipeline.prediction_overrides("bc", "sample") == pipeline.prediction_overrides("flow", "shipped") == []
+    expected = {"flow": ("prediction", {"num_inference_steps": 16, "solver": "euler"}),
+                "ddpm": ("prediction_type", {"num_train_timesteps": 100, "num_inference_steps": 100})}
+    for model, (key, kept) in expected.items():
+        configs = [arg for config in [pipeline.BASE, *pipeline.DELTAS[model]] for arg in ("--config", str(REPO / config))]
+        printed = subprocess.run([sys.executable, "-m", "affordflow.fit", *configs,
+                                  *pipeline.prediction_overrides(model, "sample"), "--print_config"],
+                                 capture_output=True, text=True, check=True).stdout
+        assert yaml.safe_load(printed)["model"]["init_args"]["sampler_kwargs"] == {**kept, key: "sample"}
