@@ -211,16 +211,13 @@ def main() -> None:
 
     from affordflow.policies import Policy
 
-    def prediction(model: str) -> list[str]:
-        return prediction_overrides(model, args.prediction)
-
     results = []
     for label, model, heatmaps, steps in ROWS:
         row = {"method": label}
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
-            ckpt = train(model, space, work_dir, overrides + prediction(model) + trained_on)
+            ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction) + trained_on)
             datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
             policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
@@ -241,7 +238,7 @@ def main() -> None:
         ratios[key] = {"predicted / ground truth": pred / gt, "trained on predicted / ground truth": trained / gt}
     figures = []
     if "2d" in args.spaces:
-        flow_2d = train("flow", "2d", work_dir, overrides + prediction("flow"))
+        flow_2d = train("flow", "2d", work_dir, overrides + prediction_overrides("flow", args.prediction))
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
     work_dir.mkdir(parents=True, exist_ok=True)
     (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,

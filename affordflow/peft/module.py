@@ -240,7 +240,7 @@ class AffordanceModule(L.LightningModule):
         method_ids = {id(p) for p in method_parameters}
         other_parameters = [p for p in self.parameters() if p.requires_grad and id(p) not in method_ids]
         groups = [{"params": other_parameters, "lr": lr}]
-        if method_parameters:  # decoder-only trains none
+        if method_parameters:  # a method may train nothing but the decoder
             groups.append({"params": method_parameters, "lr": lr * self.hparams.method_lr_scale})
         optimizer = torch.optim.AdamW(groups, lr=lr, weight_decay=self.hparams.weight_decay)
         warmup, decay_steps, gamma = self.hparams.warmup_steps, self.hparams.lr_decay_steps, self.hparams.lr_decay_gamma
