@@ -1,4 +1,6 @@
+import importlib.util
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,23 @@ def pusht_zarr_full() -> Path:
     if not PUSHT_ZARR_FULL.exists():
         pytest.skip(f"the full Push-T dataset is not at {PUSHT_ZARR_FULL} (set AFFORDFLOW_PUSHT_ZARR)")
     return PUSHT_ZARR_FULL
+
+
+@pytest.fixture(scope="session")
+def load_benchmark():
+    """load_benchmark("adl_pipeline") -> the module benchmarks/adl_pipeline.py (the scripts are
+    not a package; some import their siblings, hence benchmarks/ on sys.path)."""
+    folder = str(REPO / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
 
 
 @pytest.fixture(scope="session")

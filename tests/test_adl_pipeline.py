@@ -4,7 +4,6 @@ the affordance model's maps, and one overlay per task is written."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -20,15 +19,8 @@ from affordflow.sim.adl.tasks import TASKS
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_pipeline():
-    spec = importlib.util.spec_from_file_location("adl_pipeline", REPO / "benchmarks" / "adl_pipeline.py")
-    pipeline = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pipeline)
-    return pipeline
-
-
-def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkeypatch):
-    pipeline = load_pipeline()
+def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkeypatch, load_benchmark):
+    pipeline = load_benchmark("adl_pipeline")
     (tmp_path / "configs" / "adl").mkdir(parents=True)
     for config in (pipeline.BASE, *pipeline.DELTAS["ddpm"]):
         (tmp_path / config).write_text("model: {}\n")
@@ -49,7 +41,7 @@ def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkey
     assert second != first and len(trained) == 2  # the edited config trained anew
 
 
-def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch):
+def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch, load_benchmark):
     data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
     monkeypatch.chdir(tmp_path)
     # the affordance model at half the policies' image size: its maps are resized for them
@@ -61,7 +53,7 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
                       "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
     ckpt = Path(affordance.trainer.log_dir) / "checkpoints" / "last.ckpt"
 
-    pipeline = load_pipeline()
+    pipeline = load_benchmark("adl_pipeline")
     work, figures = tmp_path / "work", tmp_path / "figures"
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(ckpt), "--work_dir", str(work),
                                       "--spaces", "2d", "--max_steps", "2", "--train_fraction", "1.0",
@@ -93,8 +85,8 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
     assert "| flow, trained on predicted heatmaps |" in markdown and "trained on predicted / ground truth" in markdown
 
 
-def test_sample_prediction_overrides_keep_each_configs_other_sampler_options():
-    pipeline = load_pipeline()
+def test_sample_prediction_overrides_keep_each_configs_other_sampler_options(load_benchmark):
+    pipeline = load_benchmark("adl_pipeline")
     assert pipeline.prediction_overrides("bc", "sample") == pipeline.prediction_overrides("flow", "shipped") == []
     expected = {"flow": ("prediction", {"num_inference_steps": 16, "solver": "euler"}),
                 "ddpm": ("prediction_type", {"num_train_timesteps": 100, "num_inference_steps": 100})}

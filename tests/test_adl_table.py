@@ -3,21 +3,15 @@ it says (DDIM = the DDPM model with the DDIM schedule) and reported."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 from affordflow.sim.adl.generate import generate_dataset
 
-REPO = Path(__file__).resolve().parents[1]
 
-
-def test_adl_table_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch):
+def test_adl_table_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch, load_benchmark):
     data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
-    spec = importlib.util.spec_from_file_location("adl_table", REPO / "benchmarks" / "adl_table.py")
-    table = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(table)
+    table = load_benchmark("adl_table")
     work = tmp_path / "work"
     monkeypatch.setattr(sys, "argv", ["adl_table.py", "--work_dir", str(work), "--spaces", "2d", "3d", "--max_steps", "2",
                                       "--data_dir", str(data), "--num_scenes", "6", "--timing_repeats", "1", "--eval_batches", "1"])

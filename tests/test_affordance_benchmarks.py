@@ -3,32 +3,20 @@ runs end to end on a tiny generated set."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import torch
 
 from affordflow.sim.adl.generate import generate_dataset
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _load(name: str):
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _row(centre: float) -> dict:
     return dict(mse=5e-3, centre_px=centre, learnable_params=1e6, steps=150, train_s=60.0)
 
 
-def test_table_checks_the_target_and_orderings_within_each_tag(capsys):
-    table = _load("affordance_table")
+def test_table_checks_the_target_and_orderings_within_each_tag(capsys, load_benchmark):
+    table = load_benchmark("affordance_table")
     results = {
         "references": {"all_zero": dict(mse=6e-3, centre_px=28.0, maps=10), "per_task_mean": dict(mse=5e-3, centre_px=24.0, maps=10)},
         "rows": {"pt_deep": _row(20.0), "decoder_only": _row(21.0),
@@ -43,8 +31,8 @@ def test_table_checks_the_target_and_orderings_within_each_tag(capsys):
     assert "[other]" in out and "target PT-deep [other]" not in out  # no pt_deep in that family: no check
 
 
-def test_unet_bound_trains_and_reports_on_a_tiny_set(tmp_path, monkeypatch):
-    bound = _load("affordance_cnn_bound")
+def test_unet_bound_trains_and_reports_on_a_tiny_set(tmp_path, monkeypatch, load_benchmark):
+    bound = load_benchmark("affordance_cnn_bound")
     net = bound.UNet()
     assert net(torch.rand(2, 3, 64, 64)).shape == (2, 10, 64, 64)
     data = generate_dataset(tmp_path / "adl", num_scenes=5, image_size=64, progress=False)

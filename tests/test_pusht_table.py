@@ -3,7 +3,6 @@ its variants sample as the table says, and its reports are built from the result
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -13,15 +12,10 @@ import torch
 
 from affordflow.policies import Policy
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def table():
-    spec = importlib.util.spec_from_file_location("pusht_table", REPO / "benchmarks" / "pusht_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def table(load_benchmark):
+    return load_benchmark("pusht_table")
 
 
 def _ckpt(path: Path, sampler: str, **kwargs) -> Path:
