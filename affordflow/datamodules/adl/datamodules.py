@@ -283,20 +283,19 @@ class ADLPolicyDataset(Dataset):
         self.predicted: torch.Tensor | None = None  # (N, S, S) from a heatmap predictor
         # a predictor waiting to run: the maps are made the first time the split is read
         self.pending_predictor = None
-        self.predict_batch_size = 1
 
     def __len__(self) -> int:
         return len(self.items)
 
-    def use_predictor(self, predictor, batch_size: int) -> None:
+    def use_predictor(self, predictor) -> None:
         """Take the heatmaps from `predictor`, predicted on first use (ensure_predicted): a
         split that is never read, such as an unused validation split, costs nothing."""
-        self.pending_predictor, self.predict_batch_size = predictor, batch_size
+        self.pending_predictor = predictor
 
     def ensure_predicted(self) -> None:
         if self.pending_predictor is not None:
             predictor, self.pending_predictor = self.pending_predictor, None
-            self.predict_heatmaps(predictor, self.predict_batch_size)
+            self.predict_heatmaps(predictor, self.m.batch_size)
 
     def predict_heatmaps(self, predictor, batch_size: int) -> None:
         """Run `predictor` once over every item; its maps replace the ground truth."""
@@ -407,7 +406,7 @@ class ADLPolicyDataModule(_ADLDataModule):
         sources = {spec: resolve_heatmap_source(spec) for spec in {self.heatmap_source, self.val_heatmap_source}}
         for dataset, spec in ((self.train_set, self.heatmap_source), (self.val_set, self.val_heatmap_source)):
             if sources[spec] is not None:
-                dataset.use_predictor(sources[spec], self.batch_size)
+                dataset.use_predictor(sources[spec])
 
     def _loader(self, dataset: Dataset, shuffle: bool, sampler: Sampler | None = None) -> DataLoader:
         dataset.ensure_predicted()  # here, in the main process: loader workers get the maps made
