@@ -91,12 +91,14 @@ def train_bimodal(name: str, steps: int = 300, kwargs: dict | None = None):
 
 
 @pytest.mark.parametrize("prediction", ["velocity", "sample"])
-def test_flow_reproduces_both_modes_regression_averages(prediction):
+def test_flow_reproduces_both_modes(prediction):
     flow_means = train_bimodal("flow", kwargs={"prediction": prediction})
     up, down = (flow_means > 0.5).float().mean(), (flow_means < -0.5).float().mean()
     assert up > 0.25 and down > 0.25, f"flow lost a mode: {up:.2f} up, {down:.2f} down"
     assert (flow_means.abs() < 0.3).float().mean() < 0.15, "flow samples sit between the modes"
 
+
+def test_regression_averages_the_two_modes():
     regression_means = train_bimodal("regression")
     assert regression_means.abs().max() < 0.2, "regression should predict the average of the two modes"
 

@@ -96,9 +96,8 @@ class FlowMatching(Sampler):
         t = self.sample_time(x1.shape[0], x1)
         t_ = time_column(t, x1)
         x_t = t_ * x1 + (1.0 - t_) * x0
-        if self.prediction == "sample":
-            return F.mse_loss(network(x_t, t, cond), x1)
-        return F.mse_loss(network(x_t, t, cond), x1 - x0)
+        goal = x1 if self.prediction == "sample" else x1 - x0
+        return F.mse_loss(network(x_t, t, cond), goal)
 
     @torch.no_grad()
     def sample(self, network, shape, cond, num_steps=None, generator=None):
