@@ -2,7 +2,7 @@
 
     python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu_pt_deep/version_0/checkpoints/last.ckpt \\
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
-        [--prediction shipped|sample]
+        [--prediction shipped|sample] [--seeds N] [--rows gt predicted trained_on_predicted e2e ddpm bc]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
 saved next to its checkpoint, so no held-out scene was seen by either model), the
@@ -17,6 +17,8 @@ trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 
 Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
 (each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
 split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
+`--seeds N` trains every row N times (seed 0 is the configs' own; see seed_overrides) and
+reports the mean and the standard deviation over seeds; `--rows` runs some rows only.
 Targets (the paper's claims): predicted-heatmap error <= 1.5x the ground-truth error and below
 end to end; flow < DDPM < BC. Writes adl_pipeline.{json,md} and one overlay per task
 (instruction -> predicted heatmap -> trajectory on a held-out scene) to --figures.
@@ -28,6 +30,7 @@ import argparse
 import hashlib
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -40,14 +43,15 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_IMAGE_SIZE = 224
 GT, PREDICTED, TRAINED_ON_PREDICTED = "gt", "predicted", "trained_on_predicted"
-ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted for both), sampler steps
-    ("flow, ground-truth heatmaps", "flow", GT, None),
-    ("flow, predicted heatmaps", "flow", PREDICTED, None),
-    ("flow, trained on predicted heatmaps", "flow", TRAINED_ON_PREDICTED, None),
-    ("flow, end to end (RGB + task)", "flow_e2e", GT, None),
-    ("DDPM-16, ground-truth heatmaps", "ddpm", GT, 16),
-    ("transformer BC, ground-truth heatmaps", "bc", GT, None),
+ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted for both), sampler steps, key
+    ("flow, ground-truth heatmaps", "flow", GT, None, "gt"),
+    ("flow, predicted heatmaps", "flow", PREDICTED, None, "predicted"),
+    ("flow, trained on predicted heatmaps", "flow", TRAINED_ON_PREDICTED, None, "trained_on_predicted"),
+    ("flow, end to end (RGB + task)", "flow_e2e", GT, None, "e2e"),
+    ("DDPM-16, ground-truth heatmaps", "ddpm", GT, 16, "ddpm"),
+    ("transformer BC, ground-truth heatmaps", "bc", GT, None, "bc"),
 ]
+ROW_KEYS = [row[-1] for row in ROWS]
 BASE = "configs/adl_flow.yaml"
 DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
           "bc": ["configs/adl/bc.yaml"]}
@@ -154,15 +158,51 @@ def trajectory_error(policy, datamodule, steps: int | None, max_batches: int | N
     return float(metric.compute())
 
 
-def error_columns(error: float, space: str, datamodule, eval_batches: int | None) -> dict:
-    """A row's columns for one trajectory space: 2D pixels (also scaled to 224 px) or 3D cm."""
+def seed_overrides(seed: int) -> list[str]:
+    """Seed 0 is the shipped configs' own `seed_everything: 0` (no option, so its runs are the
+    default table's); seed s > 0 trains the same row again with `--seed_everything=s`."""
+    return [f"--seed_everything={seed}"] if seed else []
+
+
+def error_columns(errors: list[float], space: str, datamodule, eval_batches: int | None) -> dict:
+    """A row's columns for one trajectory space from its per-seed errors: the mean over seeds
+    (2D: pixels, also scaled to 224 px; 3D: cm), and with several seeds each seed's error and
+    their standard deviation."""
+    key = "error_3d_cm" if space == "3d" else "error_2d_px"
+    columns = {key: statistics.fmean(errors)}
+    if len(errors) > 1:
+        columns.update({f"{key}_seeds": errors, f"{key}_std": statistics.stdev(errors)})
     if space == "3d":
-        return {"error_3d_cm": error}
+        return columns
     n_eval = len(datamodule.val_set)
     if eval_batches is not None:
         n_eval = min(n_eval, eval_batches * datamodule.batch_size)
-    return {"error_2d_px": error, "error_2d_px_224": error * PAPER_IMAGE_SIZE / datamodule.image_size,
+    return {**columns, "error_2d_px_224": columns[key] * PAPER_IMAGE_SIZE / datamodule.image_size,
             "image_size": datamodule.image_size, "n_eval": n_eval}
+
+
+def table_checks(rows: dict[str, dict]) -> tuple[dict, dict]:
+    """The paper's claims on the rows present (keyed as ROW_KEYS), per error column: each
+    check and ratio only where all of its rows were run."""
+    claims = {  # name: (the rows it compares, in order; whether it holds for their errors)
+        "predicted <= 1.5 x ground truth": (("predicted", "gt"), lambda pred, gt: pred <= 1.5 * gt),
+        "predicted < end to end": (("predicted", "e2e"), lambda pred, e2e: pred < e2e),
+        "trained on predicted <= 1.5 x ground truth": (("trained_on_predicted", "gt"),
+                                                       lambda trained, gt: trained <= 1.5 * gt),
+        "flow < DDPM < BC": (("gt", "ddpm", "bc"), lambda flow, ddpm, bc: flow < ddpm < bc),
+    }
+    quotients = {"predicted / ground truth": ("predicted", "gt"),
+                 "trained on predicted / ground truth": ("trained_on_predicted", "gt")}
+    checks, ratios = {}, {}
+    for column in ("error_2d_px", "error_3d_cm"):
+        values = {key: row[column] for key, row in rows.items() if column in row}
+        if not values:
+            continue
+        checks[column] = {name: holds(*(values[key] for key in needed))
+                          for name, (needed, holds) in claims.items() if all(key in values for key in needed)}
+        ratios[column] = {name: values[top] / values[bottom]
+                          for name, (top, bottom) in quotients.items() if top in values and bottom in values}
+    return checks, ratios
 
 
 def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path) -> list[Path]:
@@ -199,8 +239,14 @@ def main() -> None:
     parser.add_argument("--prediction", choices=("shipped", "sample"), default="shipped",
                         help="what the flow and DDPM networks predict: as the configs ship (velocity, noise) "
                              "or the clean chunk (sample)")
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="train every row with seeds 0..N-1 and report the mean (and spread) over them")
+    parser.add_argument("--rows", nargs="+", choices=ROW_KEYS, default=ROW_KEYS,
+                        help="run these rows only (the checks and ratios need their rows)")
     parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
     args = parser.parse_args()
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}")
     start = time.perf_counter()
     affordance = args.affordance.resolve()
     work_dir = args.work_dir.resolve()
@@ -211,42 +257,47 @@ def main() -> None:
 
     from affordflow.policies import Policy
 
-    results = []
-    for label, model, heatmaps, steps in ROWS:
+    results, by_key = [], {}
+    for label, model, heatmaps, steps, key in ROWS:
+        if key not in args.rows:
+            continue
         row = {"method": label}
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
-            ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction) + trained_on)
-            datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
-            policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
-            error = trajectory_error(policy, datamodule, steps, args.eval_batches)
-            row.update(error_columns(error, space, datamodule, args.eval_batches))
+            errors = []
+            for seed in range(args.seeds):
+                ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction)
+                             + trained_on + seed_overrides(seed))
+                datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
+                policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
+                errors.append(trajectory_error(policy, datamodule, steps, args.eval_batches))
+            row.update(error_columns(errors, space, datamodule, args.eval_batches))
         print(json.dumps(row), flush=True)
         results.append(row)
+        by_key[key] = row
 
-    by = {row["method"]: row for row in results}
-    checks, ratios = {}, {}
-    for key in ("error_2d_px", "error_3d_cm"):
-        if key not in results[0]:
-            continue
-        gt, pred, trained = (by[label][key] for label, *_ in ROWS[:3])
-        e2e, ddpm, bc = (by[label][key] for label, *_ in ROWS[3:])
-        checks[key] = {"predicted <= 1.5 x ground truth": pred <= 1.5 * gt, "predicted < end to end": pred < e2e,
-                       "trained on predicted <= 1.5 x ground truth": trained <= 1.5 * gt,
-                       "flow < DDPM < BC": gt < ddpm < bc}
-        ratios[key] = {"predicted / ground truth": pred / gt, "trained on predicted / ground truth": trained / gt}
+    checks, ratios = table_checks(by_key)
     figures = []
-    if "2d" in args.spaces:
+    if "2d" in args.spaces and "gt" in args.rows:
         flow_2d = train("flow", "2d", work_dir, overrides + prediction_overrides("flow", args.prediction))
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
     work_dir.mkdir(parents=True, exist_ok=True)
     (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,
                                                              "figures": figures, "overrides": overrides,
-                                                             "prediction": args.prediction}, indent=1))
+                                                             "prediction": args.prediction, "seeds": args.seeds},
+                                                            indent=1))
     size = results[0].get("image_size", "?")
     lines = [f"| method | 2D error (px at {size}) | 2D error (scaled to 224 px) | 3D error (cm) |", "|---|---|---|---|"]
-    cell = lambda row, key: f"{row[key]:.2f}" if key in row else "-"  # noqa: E731
+
+    def cell(row: dict, key: str) -> str:  # the mean, and its spread over seeds where there are several
+        if key not in row:
+            return "-"
+        spread = row.get(f"{key.removesuffix('_224')}_std")
+        if spread is not None and key.endswith("_224"):
+            spread *= PAPER_IMAGE_SIZE / row["image_size"]
+        return f"{row[key]:.2f}" + (f" ± {spread:.2f}" if spread is not None else "")
+
     for row in results:
         lines.append(f"| {row['method']} | {cell(row, 'error_2d_px')} | {cell(row, 'error_2d_px_224')} | "
                      f"{cell(row, 'error_3d_cm')} |")
@@ -254,6 +305,8 @@ def main() -> None:
     for key, check in checks.items():
         lines.append("; ".join([f"{key}: " + "; ".join(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
                                 *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]))
+    if args.seeds > 1:
+        lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
     text = "\n".join(lines) + "\n"
     (work_dir / "adl_pipeline.md").write_text(text)
     print(text)

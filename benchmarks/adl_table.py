@@ -122,7 +122,7 @@ def main() -> None:
             datamodule = validation_data(ckpt, None)
             policy = sampled_with(Policy.load_from_checkpoint(ckpt, map_location="cpu").eval(), sampler)
             error = trajectory_error(policy, datamodule, steps, args.eval_batches)
-            row.update(error_columns(error, space, datamodule, args.eval_batches))
+            row.update(error_columns([error], space, datamodule, args.eval_batches))
             if space == args.spaces[0]:
                 row["ms_per_chunk"] = ms_per_chunk(policy, datamodule, steps, args.timing_repeats)
                 row["timed_space"] = space

@@ -96,3 +96,61 @@ def test_sample_prediction_overrides_keep_each_configs_other_sampler_options(loa
                                   *pipeline.prediction_overrides(model, "sample"), "--print_config"],
                                  capture_output=True, text=True, check=True).stdout
         assert yaml.safe_load(printed)["model"]["init_args"]["sampler_kwargs"] == {**kept, key: "sample"}
+
+
+def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch, load_benchmark):
+    """--seeds N trains each row N times (seed 0 without an option, so the default table's runs
+    are reused) and reports the mean and spread; --rows runs only those rows and checks only
+    the claims whose rows are there. Training and scoring are faked: this is the bookkeeping."""
+    pipeline = load_benchmark("adl_pipeline")
+    trained = []
+    errors = {("ddpm", 0): 6.0, ("ddpm", 1): 8.0, ("ddpm", 2): 7.0, ("flow", 0): 5.0, ("flow", 1): 6.0,
+              ("flow", 2): 7.0, ("bc", 0): 9.0, ("bc", 1): 9.0, ("bc", 2): 9.0}
+
+    def fake_train(model, space, work_dir, overrides, deltas=None):
+        seeds = [int(arg.split("=")[1]) for arg in overrides if arg.startswith("--seed_everything=")]
+        trained.append((model, space, tuple(seeds)))
+        return (model, seeds[0] if seeds else 0)
+
+    class FakeDataModule:
+        val_set, batch_size, image_size = range(100), 32, 96
+
+    monkeypatch.setattr(pipeline, "train", fake_train)
+    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
+    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
+    monkeypatch.setattr(pipeline, "trajectory_error", lambda policy, datamodule, steps, batches: errors[policy])
+    # the overlays come from the seed-0 flow policy of the table
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [f"overlay of {policy}"])
+    from affordflow.policies import Policy
+
+    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
+        "eval": lambda self: ckpt})())
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--seeds", "3",
+                                      "--rows", "gt", "ddpm", "bc", "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+
+    # (the overlays ask for the seed-0 flow run again: train() reuses a finished run)
+    assert set(trained) == {(model, "2d", (seed,) if seed else ()) for model in ("flow", "ddpm", "bc")
+                            for seed in range(3)}
+    result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
+    rows = {row["method"]: row for row in result["rows"]}
+    assert list(rows) == ["flow, ground-truth heatmaps", "DDPM-16, ground-truth heatmaps",
+                          "transformer BC, ground-truth heatmaps"]
+    flow = rows["flow, ground-truth heatmaps"]
+    assert flow["error_2d_px"] == pytest.approx(6.0) and flow["error_2d_px_seeds"] == [5.0, 6.0, 7.0]
+    assert flow["error_2d_px_std"] == pytest.approx(1.0) and flow["error_2d_px_224"] == pytest.approx(14.0)
+    assert result["checks"] == {"error_2d_px": {"flow < DDPM < BC": True}}  # 6 < 7 < 9 on the means
+    assert result["ratios"] == {"error_2d_px": {}} and result["seeds"] == 3
+    assert result["figures"] == ["overlay of ('flow', 0)"]
+    markdown = (tmp_path / "work" / "adl_pipeline.md").read_text()
+    assert "| flow, ground-truth heatmaps | 6.00 ± 1.00 | 14.00 ± 2.33 | - |" in markdown
+    assert "over seeds 0-2" in markdown
+
+
+def test_seeds_must_be_positive(tmp_path, monkeypatch, load_benchmark):
+    pipeline = load_benchmark("adl_pipeline")
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--seeds", "0"])
+    with pytest.raises(SystemExit) as exit_info:
+        pipeline.main()
+    assert exit_info.value.code == 2
