@@ -303,8 +303,9 @@ def main() -> None:
                      f"{cell(row, 'error_3d_cm')} |")
     lines.append("")
     for key, check in checks.items():
-        lines.append("; ".join([f"{key}: " + "; ".join(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
-                                *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]))
+        parts = [*(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
+                 *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]
+        lines.append(f"{key}: " + "; ".join(parts))
     if args.seeds > 1:
         lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
     text = "\n".join(lines) + "\n"

@@ -145,7 +145,7 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
     assert result["figures"] == ["overlay of ('flow', 0)"]
     markdown = (tmp_path / "work" / "adl_pipeline.md").read_text()
     assert "| flow, ground-truth heatmaps | 6.00 ± 1.00 | 14.00 ± 2.33 | - |" in markdown
-    assert "over seeds 0-2" in markdown
+    assert "error_2d_px: flow < DDPM < BC: yes" in markdown and "over seeds 0-2" in markdown
 
 
 def test_seeds_must_be_positive(tmp_path, monkeypatch, load_benchmark):
