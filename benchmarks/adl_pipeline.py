@@ -265,11 +265,14 @@ def main() -> None:
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
-            errors = []
+            errors, datamodule = [], None
             for seed in range(args.seeds):
                 ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction)
                              + trained_on + seed_overrides(seed))
-                datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
+                # the seeds differ in seed_everything only, not in the data: one validation set
+                # per row and space (its predicted maps, where used, are made once)
+                if datamodule is None:
+                    datamodule = validation_data(ckpt, str(affordance) if heatmaps == PREDICTED else None)
                 policy = Policy.load_from_checkpoint(ckpt, map_location="cpu").eval()
                 errors.append(trajectory_error(policy, datamodule, steps, args.eval_batches))
             row.update(error_columns(errors, space, datamodule, args.eval_batches))

@@ -117,7 +117,9 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
 
     monkeypatch.setattr(pipeline, "train", fake_train)
     monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
-    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
+    validation_sets = []
+    monkeypatch.setattr(pipeline, "validation_data",
+                        lambda ckpt, source: validation_sets.append(ckpt) or FakeDataModule())
     monkeypatch.setattr(pipeline, "trajectory_error", lambda policy, datamodule, steps, batches: errors[policy])
     # the overlays come from the seed-0 flow policy of the table
     monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [f"overlay of {policy}"])
@@ -133,6 +135,8 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
     # (the overlays ask for the seed-0 flow run again: train() reuses a finished run)
     assert set(trained) == {(model, "2d", (seed,) if seed else ()) for model in ("flow", "ddpm", "bc")
                             for seed in range(3)}
+    # one validation set per row and space (the seeds share its data), one more for the overlays
+    assert validation_sets == [("flow", 0), ("ddpm", 0), ("bc", 0), ("flow", 0)]
     result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
     rows = {row["method"]: row for row in result["rows"]}
     assert list(rows) == ["flow, ground-truth heatmaps", "DDPM-16, ground-truth heatmaps",
