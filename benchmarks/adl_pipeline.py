@@ -56,17 +56,25 @@ ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted
     ("flow, end to end (RGB + task)", "flow_e2e", GT, None, "e2e"),
     ("DDPM-16, ground-truth heatmaps", "ddpm", GT, 16, "ddpm"),
     ("transformer BC, ground-truth heatmaps", "bc", GT, None, "bc"),
+    # the samplers on BC's network (opt-in with --rows): is it the objective or the network?
+    ("flow (transformer), ground-truth heatmaps", "flow_transformer", GT, None, "flow_transformer"),
+    ("DDPM-16 (transformer), ground-truth heatmaps", "ddpm_transformer", GT, 16, "ddpm_transformer"),
 ]
 ROW_KEYS = [row[-1] for row in ROWS]
+SAME_NETWORK_ROWS = ("flow_transformer", "ddpm_transformer")
+DEFAULT_ROWS = [key for key in ROW_KEYS if key not in SAME_NETWORK_ROWS]
 BASE = "configs/adl_flow.yaml"
 DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
-          "bc": ["configs/adl/bc.yaml"]}
+          "bc": ["configs/adl/bc.yaml"], "flow_transformer": ["configs/adl/flow_transformer.yaml"],
+          "ddpm_transformer": ["configs/adl/ddpm.yaml", "configs/adl/flow_transformer.yaml"]}
 DELTA_3D = "configs/adl/flow_rgbd_3d.yaml"
 # --prediction sample: flow and DDPM networks predict the clean chunk (the shipped configs:
 # velocity and noise, as in the paper and Diffusion Policy); BC predicts it anyway
 SAMPLE_PREDICTION = {"flow": "--model.init_args.sampler_kwargs.prediction=sample",
                      "flow_e2e": "--model.init_args.sampler_kwargs.prediction=sample",
-                     "ddpm": "--model.init_args.sampler_kwargs.prediction_type=sample"}
+                     "ddpm": "--model.init_args.sampler_kwargs.prediction_type=sample",
+                     "flow_transformer": "--model.init_args.sampler_kwargs.prediction=sample",
+                     "ddpm_transformer": "--model.init_args.sampler_kwargs.prediction_type=sample"}
 
 
 def prediction_overrides(model: str, prediction: str) -> list[str]:
@@ -248,6 +256,8 @@ def table_checks(rows: dict[str, dict]) -> tuple[dict, dict]:
         "trained on predicted <= 1.5 x ground truth": (("trained_on_predicted", "gt"),
                                                        lambda trained, gt: trained <= 1.5 * gt),
         "flow < DDPM < BC": (("gt", "ddpm", "bc"), lambda flow, ddpm, bc: flow < ddpm < bc),
+        "on BC's network: flow < DDPM < BC": (("flow_transformer", "ddpm_transformer", "bc"),
+                                              lambda flow, ddpm, bc: flow < ddpm < bc),
     }
     quotients = {"predicted / ground truth": ("predicted", "gt"),
                  "trained on predicted / ground truth": ("trained_on_predicted", "gt")}
@@ -299,8 +309,9 @@ def main() -> None:
                              "or the clean chunk (sample)")
     parser.add_argument("--seeds", type=int, default=1,
                         help="train every row with seeds 0..N-1 and report the mean (and spread) over them")
-    parser.add_argument("--rows", nargs="+", choices=ROW_KEYS, default=ROW_KEYS,
-                        help="run these rows only (the checks and ratios need their rows)")
+    parser.add_argument("--rows", nargs="+", choices=ROW_KEYS, default=DEFAULT_ROWS,
+                        help="run these rows only (the checks and ratios need their rows; default: all but "
+                             f"{' and '.join(SAME_NETWORK_ROWS)}, the flow and DDPM samplers on BC's transformer)")
     parser.add_argument("--demonstrations", type=int, default=0,
                         help="also report the error to the nearest of this many demonstrations of each held-out "
                              "scene and task (the stored one and more drawn from the generator; 0: off)")

@@ -62,7 +62,8 @@ def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypat
 
     result = json.loads((work / "adl_pipeline.json").read_text())
     rows = {row["method"]: row for row in result["rows"]}
-    assert list(rows) == [label for label, *_ in pipeline.ROWS]
+    # the default rows: the paper's table (the samplers on BC's network are opt-in)
+    assert list(rows) == [label for label, *_, key in pipeline.ROWS if key in pipeline.DEFAULT_ROWS]
     assert all(row["error_2d_px"] > 0 for row in rows.values())
     # the nearest of 3 demonstrations (the stored one among them) is never farther than the stored one
     assert all(0 <= row["nearest_2d_px"] <= row["error_2d_px"] for row in rows.values())
@@ -106,7 +107,8 @@ def test_heatmap_shift_trains_only_the_ground_truth_flow_policy_on_moved_blobs(l
     pipeline = load_benchmark("adl_pipeline")
     shifted = {key: pipeline.shift_overrides(model, heatmaps, 2.5) for _, model, heatmaps, _, key in pipeline.ROWS}
     assert shifted == {"gt": ["--data.init_args.heatmap_shift_px=2.5"], "predicted": ["--data.init_args.heatmap_shift_px=2.5"],
-                       "trained_on_predicted": [], "e2e": [], "ddpm": [], "bc": []}
+                       "trained_on_predicted": [], "e2e": [], "ddpm": [], "bc": [], "flow_transformer": [],
+                       "ddpm_transformer": []}
     assert pipeline.shift_overrides("flow", pipeline.GT, 0.0) == []  # off: the default table's runs
     # the option is one fit understands
     configs = ["--config", str(REPO / pipeline.BASE)]
@@ -169,6 +171,52 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
     assert "| method | 2D error (px at 96) | 2D error (scaled to 224 px) |\n" in markdown  # 2D columns only
     assert "| flow, ground-truth heatmaps | 6.00 ± 1.00 | 14.00 ± 2.33 |\n" in markdown
     assert "error_2d_px: flow < DDPM < BC: yes" in markdown and "over seeds 0-2" in markdown
+
+
+def test_same_network_rows_run_flow_and_ddpm_on_bcs_transformer(tmp_path, monkeypatch, load_benchmark):
+    """--rows flow_transformer ddpm_transformer bc: the three samplers on one network, and the
+    ordering checked among them. The configs are fit's own; training and scoring are faked."""
+    pipeline = load_benchmark("adl_pipeline")
+    networks = {}
+    for model in ("bc", "flow_transformer", "ddpm_transformer"):
+        configs = [arg for config in [pipeline.BASE, *pipeline.DELTAS[model]] for arg in ("--config", str(REPO / config))]
+        printed = subprocess.run([sys.executable, "-m", "affordflow.fit", *configs, "--print_config"],
+                                 capture_output=True, text=True, check=True).stdout
+        init = yaml.safe_load(printed)["model"]["init_args"]
+        networks[model] = (init["network"], init["network_kwargs"], init["sampler"])
+    assert {model: sampler for model, (*_, sampler) in networks.items()} == {
+        "bc": "regression", "flow_transformer": "flow", "ddpm_transformer": "ddpm"}
+    assert len({(network, json.dumps(kwargs, sort_keys=True)) for network, kwargs, _ in networks.values()}) == 1
+    assert networks["bc"][0] == "transformer"
+
+    errors = {"bc": 6.0, "flow_transformer": 5.0, "ddpm_transformer": 5.5}
+    steps_seen = {}
+
+    def fake_errors(policy, datamodule, steps, batches, demonstrations):
+        steps_seen[policy] = steps
+        return {"error": errors[policy]}
+
+    class FakeDataModule:
+        val_set, batch_size, image_size = range(100), 32, 96
+
+    monkeypatch.setattr(pipeline, "train", lambda model, space, work_dir, overrides, deltas=None: model)
+    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
+    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
+    monkeypatch.setattr(pipeline, "trajectory_errors", fake_errors)
+    from affordflow.policies import Policy
+
+    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
+        "eval": lambda self: ckpt})())
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--rows", "bc", "flow_transformer",
+                                      "ddpm_transformer", "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+    result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
+    assert [row["method"] for row in result["rows"]] == [
+        "transformer BC, ground-truth heatmaps", "flow (transformer), ground-truth heatmaps",
+        "DDPM-16 (transformer), ground-truth heatmaps"]
+    assert steps_seen == {"bc": None, "flow_transformer": None, "ddpm_transformer": 16}  # DDPM sampled with 16
+    assert result["checks"] == {"error_2d_px": {"on BC's network: flow < DDPM < BC": True}}  # 5 < 5.5 < 6
 
 
 def test_seeds_and_demonstrations_must_be_valid_counts(tmp_path, monkeypatch, load_benchmark):
