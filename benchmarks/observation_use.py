@@ -7,11 +7,12 @@ For each checkpoint, on the first `--batches` batches of its own validation spli
 datamodule of the config.yaml saved beside the checkpoint, as benchmarks/adl_pipeline.py
 reads it):
     feature spread    the observation encoder's output features, their standard deviation
-                      over the items of a batch, averaged over features; for the trained
-                      weights (EMA where kept) and for a fresh initialisation of the same
-                      policy (seed 0). A spread far below the initial one means the encoder
-                      learned to give every item the same features: the policy cannot tell
-                      one observation from another.
+                      over the items of a batch, averaged over features (what the training
+                      callback ObservationUseMonitor logs); for the trained weights (EMA
+                      where kept) and for a fresh initialisation of the same policy (seed 0).
+                      A spread far below the initial one means the encoder learned to give
+                      every item the same features: the policy cannot tell one observation
+                      from another.
     error, own obs    the sampled chunk's mean per-step error to the demonstration (ADL: px
                       in 2D, cm in 3D; otherwise raw action units)
     error, other obs  the same noise, with each item given the next item's observation: no
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import torch
 
+from affordflow.callbacks.observation_use import feature_spread
 from affordflow.metrics.trajectory import trajectory_error
 
 from adl_pipeline import validation_data  # benchmarks/ is on sys.path when this file runs
@@ -37,12 +39,6 @@ def chunk_error(prediction: torch.Tensor, target: torch.Tensor, space: str | Non
     if space is not None:
         return float(trajectory_error(prediction, target, space))
     return float((prediction - target).norm(dim=-1).mean())
-
-
-def feature_spread(encoder, policy, obs: dict) -> float:
-    with torch.no_grad():
-        features = encoder(policy._normalize_obs(obs))
-    return float(features.std(0).mean())
 
 
 def shift_items(obs: dict) -> dict:
@@ -64,8 +60,8 @@ def probe(ckpt: Path, batches: int, steps: int | None) -> dict:
         obs, target = batch["obs"], batch["action"]
         if len(target) < 2:
             continue  # one item cannot be given another item's observation
-        spread.append(feature_spread(policy._eval_model()["obs_encoder"], policy, obs))
-        spread_init.append(feature_spread(fresh.model["obs_encoder"], fresh, obs))
+        spread.append(feature_spread(policy, policy._eval_model(), obs))
+        spread_init.append(feature_spread(fresh, fresh.model, obs))
         for given, errors in ((obs, own), (shift_items(obs), other)):
             chunk = policy.predict_chunk(given, num_steps=steps, generator=torch.Generator().manual_seed(0))
             errors.append(chunk_error(chunk, target, space))

@@ -40,3 +40,6 @@ trainer:
   callbacks:
     - class_path: affordflow.callbacks.trajectory.TrajectoryEvalCallback
       init_args: {n_images: 8}
+    # warns when the observation encoder's features collapse (docs/pipeline.md)
+    - class_path: affordflow.callbacks.observation_use.ObservationUseMonitor
+      init_args: {every_n_steps: 100}
