@@ -2,7 +2,8 @@
 
     python benchmarks/adl_pipeline.py --affordance outputs/affordance_cpu_pt_deep/version_0/checkpoints/last.ckpt \\
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
-        [--prediction shipped|sample] [--seeds N] [--rows gt predicted trained_on_predicted e2e ddpm bc]
+        [--prediction shipped|sample] [--seeds N] [--rows gt predicted trained_on_predicted e2e ddpm bc
+        flow_transformer ddpm_transformer]
         [--demonstrations K] [--heatmap_shift_px S]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
@@ -15,6 +16,8 @@ trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 
     flow, end to end                 RGB + the task as an embedding, no heatmap
     DDPM-16, ground-truth heatmaps   DDPM sampled with 16 steps
     transformer BC, ground truth     one deterministic prediction
+    flow / DDPM-16 (transformer)     opt-in (--rows flow_transformer ddpm_transformer): the two
+                                     samplers on BC's own network, ground-truth heatmaps
 Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
 (each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
 split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
