@@ -403,7 +403,8 @@ def main() -> None:
     for key, check in checks.items():
         parts = [*(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
                  *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]
-        lines.append(f"{key}: " + "; ".join(parts))
+        if parts:  # none where the rows run have no claim or ratio between them
+            lines.append(f"{key}: " + "; ".join(parts))
     if args.seeds > 1:
         lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
     text = "\n".join(lines) + "\n"

@@ -217,6 +217,16 @@ def test_same_network_rows_run_flow_and_ddpm_on_bcs_transformer(tmp_path, monkey
         "DDPM-16 (transformer), ground-truth heatmaps"]
     assert steps_seen == {"bc": None, "flow_transformer": None, "ddpm_transformer": 16}  # DDPM sampled with 16
     assert result["checks"] == {"error_2d_px": {"on BC's network: flow < DDPM < BC": True}}  # 5 < 5.5 < 6
+    markdown = (tmp_path / "work" / "adl_pipeline.md").read_text()
+    assert "error_2d_px: on BC's network: flow < DDPM < BC: yes" in markdown
+
+    # one row alone: no claim applies, and no empty "error_2d_px: " line is written
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--rows", "bc",
+                                      "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+    markdown = (tmp_path / "work" / "adl_pipeline.md").read_text()
+    assert "| transformer BC, ground-truth heatmaps | 6.00 | 14.00 |" in markdown and "error_2d_px" not in markdown
 
 
 def test_seeds_and_demonstrations_must_be_valid_counts(tmp_path, monkeypatch, load_benchmark):
