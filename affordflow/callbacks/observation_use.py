@@ -10,8 +10,9 @@ every `every_n_steps` optimizer steps after on the weights that validation and r
 use (the EMA copy where kept), logged as `diagnostics/obs_feature_spread` and, relative to
 the start, `diagnostics/obs_feature_spread_ratio`. When the ratio is below `min_ratio` at a
 measurement from step `warn_after_steps` on, one warning says so; training goes on. (The
-first steps are no evidence: a fresh encoder's spread often dips before it grows.) `benchmarks/observation_use.py` probes a finished
-checkpoint the same way and also samples with another item's observation.
+first steps are no evidence: a fresh encoder's spread often dips before it grows.)
+`benchmarks/observation_use.py` probes a finished checkpoint the same way and also samples
+with another item's observation.
 """
 
 from __future__ import annotations
