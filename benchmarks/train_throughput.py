@@ -10,15 +10,16 @@ against its baseline in the same run.
    for `--steps` optimizer steps with the rollout callback, validation and the progress
    bar off and a CSV logger. "before" is the same fit with the data path and step of
    main before this change put back: a per-item DataLoader with default collation and
-   torch's shuffling, a `torch.isfinite(loss)` host check every step, and a per-tensor
-   EMA update (the optimizer is the same in both). "affordflow bf16-mixed" adds
+   torch's shuffling, a `torch.isfinite(loss)` host check every step, a per-tensor
+   EMA update, and torch's direct convolution for layers under 512 input channels
+   (benchmarks/conv_before.py; the optimizer is the same in both). "affordflow bf16-mixed" adds
    `--trainer.precision=bf16-mixed`. steps/s is timed from step `--warmup` on; "data
    wait" is the share of that time spent in the training loop's `next(dataloader)`
    (Lightning's profiler).
 2. Compute step: one training step of the paper-size network (63.6M parameters) at
    batch 64: flow-matching loss, backward, gradient clipping at 1.0, AdamW. "plain" is
    the textbook PyTorch loop in fp32 on the bare network; the others run the Policy's
-   loss and optimizer (see STEP_VARIANTS).
+   loss and optimizer, "before" with main's previous convolution kernels (see STEP_VARIANTS).
 3. EMA update of the paper-size network: affordflow's EMA against diffusers' EMAModel
    and Lightning's EMAWeightAveraging (torch's AveragedModel), ms per update.
 
@@ -39,8 +40,11 @@ import torch
 from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader, Dataset
 
+from conv_before import use_before_convs, use_plain_convs
+
 from affordflow.fit import build_cli
-from affordflow.nn.unet1d import ConditionalUnet1D, Conv1d
+from affordflow.nn.lowp import cpu_has_amx_bf16
+from affordflow.nn.unet1d import ConditionalUnet1D
 from affordflow.policies import Policy
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,7 +76,8 @@ class PerItem(Dataset):
 
 
 def restore_before(cli) -> None:
-    """Put main's data path and per-step checks back into a built CLI (the baseline)."""
+    """Put main's data path, per-step checks and convolution kernels back into a built CLI
+    (the baseline)."""
     policy, datamodule = cli.model, cli.datamodule
 
     def train_dataloader():  # per-item __getitem__ + default_collate, torch's RandomSampler
@@ -94,6 +99,7 @@ def restore_before(cli) -> None:
     datamodule.train_dataloader = train_dataloader
     policy._check_finite = check_finite
     policy.ema.update = ema_update
+    use_before_convs(policy)  # torch's direct convolution below 512 input channels
 
 
 def fit_once(variant: str, steps: int, warmup: int, root: str, extra=()) -> tuple[float, float, Path]:
@@ -163,10 +169,7 @@ def make_step(variant: str, batch: int):
     action = torch.randn(batch, 16, 2, generator=generator)
     hyper = dict(lr=1e-4, weight_decay=1e-6, betas=(0.95, 0.999))
     if variant == "plain":
-        net = paper_network()
-        for module in net.modules():  # plain PyTorch layers: oneDNN's direct convolution
-            if type(module) is Conv1d:
-                module.__class__ = torch.nn.Conv1d
+        net = use_plain_convs(paper_network())  # plain PyTorch layers: torch's direct convolution
         optimizer = torch.optim.AdamW(net.parameters(), **hyper)
         cond = torch.cat([obs["agent_pos"], obs["keypoint"]], dim=-1).flatten(1)
 
@@ -181,6 +184,8 @@ def make_step(variant: str, batch: int):
                         network_kwargs={"down_dims": [256, 512, 1024]}, use_ema=False)
         policy.normalizer.fit({"keypoint": torch.randn(100, 18), "agent_pos": torch.randn(100, 2),
                                "action": torch.randn(100, 2)})
+        if variant == "before":
+            use_before_convs(policy)
         params = list(policy.model.parameters())
         autocast = variant == "affordflow bf16-mixed"
         optimizer = torch.optim.AdamW(params, **hyper, fused=True)  # as Policy.configure_optimizers
@@ -201,13 +206,14 @@ def make_step(variant: str, batch: int):
 
 STEP_VARIANTS = {
     "plain": "the bare network with nn.Conv1d layers, fp32, torch's default (foreach) AdamW",
-    "affordflow": "Policy.compute_loss (wide convs as matmul), fp32, AdamW(fused=True)",
+    "before": "Policy.compute_loss with main's previous convs (F.unfold matmul from 512 channels), fp32, fused AdamW",
+    "affordflow": "Policy.compute_loss (convs as im2col + matmul), fp32, AdamW(fused=True)",
     "affordflow bf16-mixed": "the same under --trainer.precision=bf16-mixed (bf16 autocast, AMX)",
 }
 
 
-def bench_steps(rounds: int, batch: int, repeats: int) -> dict[str, float]:
-    steps = {name: make_step(name, batch) for name in STEP_VARIANTS}
+def bench_steps(rounds: int, batch: int, repeats: int, with_bf16: bool) -> dict[str, float]:
+    steps = {name: make_step(name, batch) for name in STEP_VARIANTS if with_bf16 or "bf16" not in name}
     for step in steps.values():
         step()  # warm
     times = {name: [] for name in steps}
@@ -277,12 +283,17 @@ def main() -> None:
     os.environ.setdefault("WANDB_MODE", "disabled")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
 
+    # bf16 autocast without AMX runs emulated bf16 kernels, many times slower: not worth timing
+    with_bf16 = cpu_has_amx_bf16()
+    if not with_bf16:
+        print("no AMX bf16 on this CPU: the bf16-mixed variants are left out")
     if args.only in (None, "fit"):
-        results = {"before": [], "affordflow": [], "affordflow bf16-mixed": []}
+        results = {"before": [], "affordflow": []} | ({"affordflow bf16-mixed": []} if with_bf16 else {})
         with tempfile.TemporaryDirectory() as root:
-            for _ in range(args.rounds):
+            for r in range(args.rounds):
                 for variant in results:
                     results[variant].append(fit_once(variant, args.steps, args.warmup, root))
+                    print(f"  round {r}: {variant}: {results[variant][-1][0]:.2f} steps/s", flush=True)
         print(f"\nend to end, Push-T CPU config (4.6M U-Net, batch 128), steps {args.warmup}-{args.steps}, "
               f"median of {args.rounds} rounds")
         print(f"{'':>21} | {'steps/s':>8} | {'data wait':>9} | rounds (steps/s)")
@@ -303,7 +314,7 @@ def main() -> None:
             print(f"{name:>52} | {ms:7.1f} ms")
 
     if args.only in (None, "step"):
-        rates = bench_steps(args.rounds, args.batch, repeats=3)
+        rates = bench_steps(args.rounds, args.batch, repeats=3, with_bf16=with_bf16)
         print(f"\ncompute step, paper-size U-Net (63.6M), batch {args.batch}, median of {args.rounds} rounds")
         for name, rate in rates.items():
             print(f"{name:>21} | {rate:7.1f} samples/s | {rate / rates['plain']:.2f}x | {STEP_VARIANTS[name]}")

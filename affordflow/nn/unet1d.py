@@ -20,33 +20,40 @@ import torch.nn.functional as F
 from torch import nn
 
 from affordflow.nn.embeddings import TimestepEmbedding, broadcast_timestep
+from affordflow.nn.im2col import im2col
 from affordflow.registry import NETWORKS
 
 
 class Conv1d(nn.Conv1d):
-    """nn.Conv1d (same parameters and state_dict) that on CPU computes wide layers as
-    im2col + one matrix multiply.
+    """nn.Conv1d (same parameters and state_dict) that on CPU runs as im2col + one matrix
+    multiply, except on long sequences where torch's direct kernel is faster.
 
-    oneDNN's direct 1-D convolution is slow for wide, short inputs, and slower still in
-    bf16, while a matrix multiply runs on AMX under bf16 autocast. Measured on one core, a
-    1024-channel kernel-5 layer at batch 64 x 4 steps, forward + backward: 106 ms direct vs
-    75 ms as a matrix multiply in fp32, 136 vs 34 ms under bf16 autocast; at 512 channels
-    a tie in fp32 and 31 vs 14 ms in bf16; at 256 channels and below the direct kernel wins,
-    so those layers keep it.
+    torch's direct CPU convolution is slow for the short, wide inputs of an action U-Net.
+    Measured on a 2-core AMD EPYC (AVX2, 2 threads; `benchmarks/conv_kernels.py`, table in
+    docs/performance.md), im2col + matmul against the direct kernel, kernel 5: 1.05-3.0x
+    forward + backward at batch 64-128 from 128 channels (the gain grows with the width and
+    as the sequence shortens); inference 1.1-1.5x at batch 10, 1.4-2.4x at batch 1 up to 8
+    steps. The direct kernel stays where it won, all at 16 or more steps:
+    batch 1 (0.55-0.67x as a matmul), 64 channels or fewer (0.79-0.92x in training), and
+    1x1 layers (0.82-0.98x). The matrix multiply is also what bf16 autocast runs on AMX,
+    where oneDNN's direct bf16 convolution gains little. Other devices use their own
+    convolution.
     """
 
-    GEMM_MIN_CHANNELS = 512
+    def _direct(self, x: torch.Tensor) -> bool:
+        if x.device.type != "cpu" or x.ndim != 3 or self.groups != 1 or self.dilation != (1,):
+            return True
+        if self.padding_mode != "zeros" or isinstance(self.padding, str):
+            return True
+        batch, _, length = x.shape
+        return length >= 16 and (batch == 1 or self.in_channels <= 64 or self.kernel_size == (1,))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.device.type != "cpu" or self.in_channels < self.GEMM_MIN_CHANNELS or x.ndim != 3:
+        if self._direct(x):
             return super().forward(x)
-        batch, channels, length = x.shape
-        kernel, (padding,) = self.kernel_size[0], self.padding
-        # (B, C * k, T) windows; the backward of unfold is fold (col2im), one native kernel
-        columns = F.unfold(x.unsqueeze(2), (1, kernel), padding=(0, padding)).transpose(1, 2)
-        weight = self.weight.reshape(self.out_channels, channels * kernel)
-        y = F.linear(columns.reshape(batch * length, channels * kernel), weight, self.bias)
-        return y.view(batch, length, self.out_channels).transpose(1, 2)
+        (kernel,), (stride,), (padding,) = self.kernel_size, self.stride, self.padding
+        y = F.linear(im2col(x, kernel, stride, padding), self.weight.reshape(self.out_channels, -1), self.bias)
+        return y.view(x.shape[0], -1, self.out_channels).transpose(1, 2)
 
 
 class Conv1dBlock(nn.Module):
@@ -77,7 +84,7 @@ class FiLMResidualBlock(nn.Module):
         self.conv2 = Conv1dBlock(out_channels, out_channels, kernel_size, n_groups)
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * out_channels))
         # 1x1 conv so the skip path matches the channel count
-        self.skip = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
+        self.skip = Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         h = self.conv1(x)
@@ -145,7 +152,7 @@ class ConditionalUnet1D(nn.Module):
         self.down = nn.ModuleList()
         for level, (c_in, c_out) in enumerate(level_io):
             is_last = level == len(level_io) - 1
-            downsample = nn.Identity() if is_last else nn.Conv1d(c_out, c_out, 3, stride=2, padding=1)
+            downsample = nn.Identity() if is_last else Conv1d(c_out, c_out, 3, stride=2, padding=1)
             self.down.append(nn.ModuleList([block(c_in, c_out), block(c_out, c_out), downsample]))
 
         mid = down_dims[-1]
@@ -161,7 +168,7 @@ class ConditionalUnet1D(nn.Module):
 
         self.final = nn.Sequential(
             Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups),
-            nn.Conv1d(down_dims[0], input_dim, 1),
+            Conv1d(down_dims[0], input_dim, 1),
         )
 
     def _check_horizon(self, length: int) -> None:
