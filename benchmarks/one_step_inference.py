@@ -1,4 +1,5 @@
-"""Chunk latency on CPU: fp32 eager against affordflow's bf16 inference copy, side by side.
+"""Chunk latency on CPU: main's previous fp32 kernels, fp32 eager and affordflow's int8 and
+bf16 inference copies, side by side.
 
     python benchmarks/one_step_inference.py                      # paper-size U-Net, random weights
     python benchmarks/one_step_inference.py --ckpt path/last.ckpt   # a trained policy
@@ -6,9 +7,14 @@
 The network is the paper-size ConditionalUnet1D of the Push-T low-dim policy (63,554,434
 parameters, down_dims 256/512/1024; To = 2 steps of 18 + 2 observation features). Each
 row times `Policy.predict_chunk` (normalization, sampling loop, unnormalization) for one
-sampler and step count, fp32 and bf16 interleaved in each round; the table shows the
-median over rounds of the per-call median. Both paths draw the same noise, so `max |err|`
-is the numerical difference alone, in normalized action units (actions span [-1, 1]).
+sampler and step count, the paths interleaved in each round; the table shows the median
+over rounds of the per-call median. "before" is fp32 with main's previous convolution
+kernels (benchmarks/conv_before.py: torch's direct convolution below 512 input channels,
+F.unfold + matmul above), "fp32" fp32 eager as it runs now (unet1d.Conv1d: im2col +
+matmul), "int8" the int8 inference copy (affordflow/nn/int8.py; x86 CPUs), "bf16" the
+bf16 one (CPUs with AMX only: elsewhere its kernels are emulated); speedups are against
+"before". All paths draw the same noise, so `max |err|` (against "before") is the
+numerical difference alone, in normalized action units (actions span [-1, 1]).
 "split" is the bf16 path with the head/remainder split of the activations
 (affordflow/nn/lowp.py, off by default): more operations, less activation rounding.
 """
@@ -20,7 +26,9 @@ import statistics
 import time
 
 import torch
+from conv_before import use_before_convs
 
+from affordflow.nn.int8 import cpu_has_int8_kernels
 from affordflow.nn.lowp import InferenceCopy, cpu_has_amx_bf16
 from affordflow.policies import Policy
 
@@ -67,29 +75,39 @@ def main() -> None:
     flow = build("flow", args.ckpt)
     ddim = build("ddim", args.ckpt)
     ddim.load_state_dict(flow.state_dict())  # the same weights under both samplers
+    before = {"flow": use_before_convs(build("flow", args.ckpt)), "ddim": use_before_convs(build("ddim", args.ckpt))}
+    for old in before.values():
+        old.load_state_dict(flow.state_dict())
+        old.inference_precision = "fp32"
     print(f"network parameters: {sum(p.numel() for p in flow.model['network'].parameters()):,}")
 
-    # the first bf16 call builds the bf16 copy (cast once, reused until the weights change)
-    flow.inference_precision = "bf16"
-    start = time.perf_counter()
-    flow.predict_chunk(observation(flow, 1), num_steps=1)
-    print(f"building the bf16 copy + first call: {1e3 * (time.perf_counter() - start):.0f} ms")
+    if cpu_has_amx_bf16():  # the first bf16 call builds the bf16 copy (cast once, reused until the weights change)
+        flow.inference_precision = "bf16"
+        start = time.perf_counter()
+        flow.predict_chunk(observation(flow, 1), num_steps=1)
+        print(f"building the bf16 copy + first call: {1e3 * (time.perf_counter() - start):.0f} ms")
 
-    header = (f"{'sampler':>8} {'steps':>5} {'batch':>5} | {'fp32 ms':>8} {'bf16 ms':>8} {'speedup':>7} {'max |err|':>9}"
-              f" | {'split ms':>10} {'speedup':>7} {'max |err|':>9}")
+    paths = ("before", "fp32") + (("int8",) if cpu_has_int8_kernels() else ())
+    if cpu_has_amx_bf16():
+        paths += ("bf16", "split")  # split: bf16 with the head/remainder split of the activations
+    else:  # emulated bf16 kernels: many times slower, not worth timing
+        print("no AMX bf16 on this CPU: the bf16 paths are left out")
+    header = f"{'sampler':>8} {'steps':>5} {'batch':>5} | {'before ms':>9} | " + " | ".join(
+        f"{path + ' ms':>{10 if path == 'split' else 8}} {'speedup':>7} {'max |err|':>9}" for path in paths[1:])
     print(header + "\n" + "-" * len(header))
-    paths = ("fp32", "bf16", "split")  # split: bf16 with the head/remainder split of the activations
     for sampler, steps, batch in CASES:
         policy = flow if sampler == "flow" else ddim
         obs = observation(policy, batch)
         copies = {False: policy._inference_copy, True: InferenceCopy(split=True)}
 
         def chunk(path: str) -> torch.Tensor:
-            policy.inference_precision = "fp32" if path == "fp32" else "bf16"
+            if path == "before":
+                return before[sampler].predict_chunk(obs, num_steps=steps, generator=torch.Generator().manual_seed(1))
+            policy.inference_precision = "bf16" if path == "split" else path
             policy._inference_copy = copies[path == "split"]
             return policy.predict_chunk(obs, num_steps=steps, generator=torch.Generator().manual_seed(1))
 
-        reference = chunk("fp32")
+        reference = chunk("before")
         errors = {path: float((chunk(path) - reference).abs().max()) for path in paths[1:]}
         rounds = {path: [] for path in paths}
         for _ in range(args.rounds):
@@ -97,8 +115,9 @@ def main() -> None:
                 chunk(path)  # warm
                 rounds[path].append(time_call(lambda: chunk(path), args.repeats))
         ms = {path: 1e3 * statistics.median(rounds[path]) for path in paths}
-        print(f"{sampler:>8} {steps:>5} {batch:>5} | {ms['fp32']:8.1f} {ms['bf16']:8.1f} {ms['fp32'] / ms['bf16']:6.2f}x "
-              f"{errors['bf16']:9.2e} | {ms['split']:10.1f} {ms['fp32'] / ms['split']:6.2f}x {errors['split']:9.2e}")
+        cells = [f"{ms[path]:{10 if path == 'split' else 8}.1f} {ms['before'] / ms[path]:6.2f}x {errors[path]:9.2e}"
+                 for path in paths[1:]]
+        print(f"{sampler:>8} {steps:>5} {batch:>5} | {ms['before']:9.1f} | " + " | ".join(cells))
         policy._inference_copy = copies[False]
 
 if __name__ == "__main__":

@@ -15,7 +15,9 @@ worst case; a trained policy ends successful episodes early.
 1. Rollouts: `--episodes` episodes on seeds 100000+ (the callback's and CLI's defaults).
    "before" is main's engine before this change, put back here (`before_evaluate`:
    gymnasium's SyncVectorEnv with autoreset off, all sub-envs stepped and batched, idle
-   ones included, the policy noise drawn from the global RNG). "sync" and "async" are
+   ones included, the policy noise drawn from the global RNG), and its policy runs main's
+   previous convolution kernels (benchmarks/conv_before.py: torch's direct convolution
+   below 512 input channels; same weights). "sync" and "async" are
    `evaluate_policy(vector_env=...)`, "overlap" adds `overlap=True` (two halves pipelined),
    "1 thread" `policy_threads=1`. Columns: wall time, env-steps/s, speed against
    "before" with 1 env, and the split of the wall time: the policy (`predict_action`),
@@ -23,8 +25,9 @@ worst case; a trained policy ends successful episodes early.
    workers), observation handling (batching observations for the policy; inside the
    vector env's step for "before", so counted as env there) and the rest (python loop).
 2. Policy: `predict_action` ms per call against batch size, fp32 with torch's default
-   intra-op threads and with 1 thread (and the bf16 copy, on CPUs with AMX where it is
-   the default; see docs/performance.md).
+   intra-op threads and with 1 thread, main's previous convolution kernels ("before",
+   default threads), and "auto" where the default is a bf16 or int8 copy of the weights
+   (see docs/performance.md; the 4.6M network has no layer the int8 copy converts).
 
 Variants alternate within each round; tables show medians over rounds.
 """
@@ -42,6 +45,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 import yaml
+
+from conv_before import use_before_convs
 
 from affordflow.envs.closed_loop import check_actions, evaluate_policy
 from affordflow.envs.multistep import MultiStepWrapper
@@ -137,21 +142,21 @@ ROLLOUT_VARIANTS = [  # (name, engine, n_envs, evaluate_policy options)
 ]
 
 
-def rollout_once(policy, engine: str, n_envs: int, args, options: dict | None = None) -> dict:
+def rollout_once(policy, engine: str, n_envs: int, args, options: dict | None = None, before_policy=None) -> dict:
     kwargs = dict(n_episodes=args.episodes, seed=args.seed, n_envs=n_envs, max_episode_steps=args.max_steps)
     with torch.no_grad():
         if engine == "before":
-            return before_evaluate(policy, **kwargs)
+            return before_evaluate(before_policy or policy, **kwargs)
         return evaluate_policy(policy, "pusht", ENV_KWARGS, vector_env=engine, **(options or {}), **kwargs)
 
 
-def bench_rollouts(policy, args) -> None:
+def bench_rollouts(policy, before_policy, args) -> None:
     variants = [v for v in ROLLOUT_VARIANTS if args.variants is None or v[0] in args.variants]
     runs: dict[str, list[dict]] = {name: [] for name, _, _, _ in variants}
     rollout_once(policy, "sync", 2, argparse.Namespace(**{**vars(args), "episodes": 2, "max_steps": 16}))  # warm-up
     for r in range(args.rounds):
         for name, engine, n_envs, options in variants:
-            result = rollout_once(policy, engine, n_envs, args, options)
+            result = rollout_once(policy, engine, n_envs, args, options, before_policy)
             t = result["timing"]
             runs[name].append(t | {"score": result["mean_max_score"]})
             print(f"  round {r}: {name}: {t['total']:.1f} s, policy {t['policy']:.1f} s, env {t['env']:.1f} s, "
@@ -175,14 +180,14 @@ def bench_rollouts(policy, args) -> None:
               + ", ".join(f"{run['total']:.1f}" for run in runs[name]))
 
 
-def bench_policy(policy, args) -> None:
-    """predict_action ms against batch size and intra-op threads (and bf16 where AMX makes
-    it the default)."""
+def bench_policy(policy, before_policy, args) -> None:
+    """predict_action ms against batch size and intra-op threads, main's previous kernels
+    (and bf16 where AMX makes it the default)."""
     batches = [1, 2, 5, 10]
     threads = torch.get_num_threads()
-    auto_is_bf16 = policy._inference_model() is not policy._eval_model()
-    columns = [("fp32", n) for n in sorted({threads, 1}, reverse=True)]
-    if auto_is_bf16:
+    auto_is_copy = policy._inference_model() is not policy._eval_model()  # bf16 or int8 weights by default
+    columns = [("fp32", n) for n in sorted({threads, 1}, reverse=True)] + [("before", threads)]
+    if auto_is_copy:
         columns += [("auto", n) for n in sorted({threads, 1}, reverse=True)]
     times = {(c, b): [] for c in columns for b in batches}
     rng = np.random.default_rng(0)
@@ -190,22 +195,24 @@ def bench_policy(policy, args) -> None:
     try:
         for _ in range(args.rounds):
             for precision, n_threads in columns:
-                policy.inference_precision = precision
+                runner = before_policy if precision == "before" else policy
+                if precision != "before":
+                    policy.inference_precision = precision
                 torch.set_num_threads(n_threads)
                 for batch in batches:
                     obs = {"keypoint": rng.uniform(0, 512, (batch, 2, 18)).astype(np.float32),
                            "agent_pos": rng.uniform(0, 512, (batch, 2, 2)).astype(np.float32)}
-                    policy.predict_action(obs)
+                    runner.predict_action(obs)
                     start = time.perf_counter()
                     for _ in range(args.calls):
-                        policy.predict_action(obs)
+                        runner.predict_action(obs)
                     times[((precision, n_threads), batch)].append((time.perf_counter() - start) / args.calls * 1000)
     finally:
         policy.inference_precision = default
         torch.set_num_threads(threads)
-    names = [f"{'bf16' if p == 'auto' else p}, {n} thr" for p, n in columns]
+    names = [f"{p}, {n} thr" for p, n in columns]
     print(f"\npredict_action, flow policy 4.6M, 16 Euler steps, ms per call (median of {args.rounds} rounds of "
-          f"{args.calls} calls); the default inference precision here: {'bf16' if auto_is_bf16 else 'fp32'}")
+          f"{args.calls} calls); the default inference precision here: {'a bf16 or int8 copy (auto)' if auto_is_copy else 'fp32'}")
     print(f"{'batch':>5} | " + " | ".join(f"{name:>13} | {'ms/row':>6}" for name in names))
     for batch in batches:
         cells = []
@@ -227,13 +234,15 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=None, help="a subset of the rollout variants, by name")
     args = parser.parse_args()
     policy = build_policy(args.ckpt)
+    before_policy = use_before_convs(build_policy(args.ckpt))  # the same weights, main's previous kernels
+    before_policy.inference_precision = "fp32"  # fp32 weights through those kernels, on any CPU
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} cores, "
           f"{sum(p.numel() for p in policy.model.parameters()):,} parameters, "
           f"inference_precision={policy.inference_precision}, load {os.getloadavg()[0]:.1f}", flush=True)
     if args.only in (None, "policy"):
-        bench_policy(policy, args)
+        bench_policy(policy, before_policy, args)
     if args.only in (None, "rollout"):
-        bench_rollouts(policy, args)
+        bench_rollouts(policy, before_policy, args)
 
 
 if __name__ == "__main__":

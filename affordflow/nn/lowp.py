@@ -34,6 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from affordflow.nn.im2col import im2col
+
 DTYPE = torch.bfloat16
 
 
@@ -97,13 +99,15 @@ def _pack(weight: torch.Tensor) -> tuple[torch.Tensor, bool]:
 class Bf16Conv1d(nn.Module):
     """Conv1d (B, C_in, T) -> (B, C_out, T') as im2col + one bf16 matrix multiply."""
 
+    LINEAR = Bf16Linear  # the matrix multiply (int8.Int8Conv1d swaps it)
+
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor | None, stride: int, padding: int,
                  split: bool = False):
         super().__init__()
         out_channels, in_channels, kernel = weight.shape
         self.kernel, self.stride, self.padding = kernel, stride, padding
         # (C_out, C_in * k), in the (C_in, k) order that the unfolded windows have
-        self.matmul = Bf16Linear(weight.reshape(out_channels, in_channels * kernel), bias, split)
+        self.matmul = self.LINEAR(weight.reshape(out_channels, in_channels * kernel), bias, split)
 
     @classmethod
     def from_conv(cls, conv: nn.Conv1d, split: bool = False) -> "Bf16Conv1d":
@@ -130,37 +134,38 @@ class Bf16Conv1d(nn.Module):
             spread = x.new_zeros(batch, channels, (length - 1) * self.upsample + 1)
             spread[..., :: self.upsample] = x
             x = spread
-        batch, channels, length = x.shape
-        if self.kernel == 1 and self.stride == 1 and self.padding == 0:  # a 1x1 convolution
-            columns = x.transpose(1, 2).reshape(batch * length, channels)
-        else:
-            windows = F.pad(x, (self.padding, self.padding)).unfold(-1, self.kernel, self.stride)  # (B, C_in, T', k)
-            length = windows.shape[2]
-            columns = windows.permute(0, 2, 1, 3).reshape(batch * length, channels * self.kernel)
-        y = self.matmul(columns)  # (B * T', C_out), fp32
-        return y.view(batch, length, -1).transpose(1, 2)
+        y = self.matmul(im2col(x, self.kernel, self.stride, self.padding))  # (B * T', C_out), fp32
+        return y.view(x.shape[0], -1, y.shape[-1]).transpose(1, 2)
 
 
-def _convert(module: nn.Module, split: bool) -> nn.Module:
-    if type(module) is nn.Linear:
-        return Bf16Linear.from_linear(module, split)
-    if isinstance(module, nn.Conv1d):  # unet1d.Conv1d included
-        return Bf16Conv1d.from_conv(module, split)
-    if type(module) is nn.ConvTranspose1d:
-        return Bf16Conv1d.from_conv_transpose(module, split)
+def convert_layers(module: nn.Module, linear_cls: type, conv_cls: type, min_weights: int = 0, **options) -> nn.Module:
+    """A copy of `module` whose Linear / Conv1d / ConvTranspose1d layers with at least
+    `min_weights` weights are `linear_cls` / `conv_cls` (built with `options`); every other
+    module is a shallow copy that shares the source's tensors (never modified here)."""
+    weights = getattr(module, "weight", None)
+    if weights is None or weights.numel() >= min_weights:
+        if type(module) is nn.Linear:
+            return linear_cls.from_linear(module, **options)
+        if isinstance(module, nn.Conv1d):  # unet1d.Conv1d included
+            return conv_cls.from_conv(module, **options)
+        if type(module) is nn.ConvTranspose1d:
+            return conv_cls.from_conv_transpose(module, **options)
     if isinstance(module, nn.MultiheadAttention):
         return module  # reads its projection weights directly, not through Linear.forward
-    # a shallow copy shares this module's own (small) tensors and gets converted children
+    # own dicts, so nothing done to the copy (eval(), a new child) reaches the source
     clone = copy.copy(module)
-    clone._modules = {name: None if child is None else _convert(child, split) for name, child in module._modules.items()}
+    clone._parameters, clone._buffers = dict(module._parameters), dict(module._buffers)
+    clone._modules = {name: None if child is None else convert_layers(child, linear_cls, conv_cls, min_weights, **options)
+                      for name, child in module._modules.items()}
     return clone
 
 
 @torch.no_grad()
 def bf16_inference_copy(module: nn.Module, split: bool = False) -> nn.Module:
     """An eval-mode copy of `module` for inference whose Conv1d / ConvTranspose1d / Linear
-    layers hold bf16 weights; the source module is left as it is. `split`: see Bf16Linear."""
-    return _convert(module, split).eval().requires_grad_(False)
+    layers hold bf16 weights; the source module is left as it is (its parameters keep their
+    requires_grad: the copy shares the small ones). `split`: see Bf16Linear."""
+    return convert_layers(module, Bf16Linear, Bf16Conv1d, split=split).eval()
 
 
 def _weights_key(module: nn.Module) -> tuple:
@@ -171,12 +176,14 @@ def _weights_key(module: nn.Module) -> tuple:
 
 
 class InferenceCopy:
-    """A bf16 inference copy of one module, rebuilt whenever the module's weights change.
+    """An inference copy of one module (bf16 by default; `build` makes another kind, e.g.
+    int8.int8_inference_copy), rebuilt whenever the module's weights change.
 
     A plain object, not an nn.Module, so the copy is never saved in checkpoints."""
 
-    def __init__(self, split: bool = False):
+    def __init__(self, split: bool = False, build=None):
         self.split = split
+        self.build = build or functools.partial(bf16_inference_copy, split=split)
         self._key: tuple | None = None
         self._copy: nn.Module | None = None
         self._source: int | None = None
@@ -184,7 +191,7 @@ class InferenceCopy:
     def get(self, module: nn.Module) -> nn.Module:
         key = (_weights_key(module), self.split)
         if self._copy is None or self._source != id(module) or key != self._key:
-            self._copy, self._key, self._source = bf16_inference_copy(module, self.split), key, id(module)
+            self._copy, self._key, self._source = self.build(module), key, id(module)
         return self._copy
 
     def clear(self) -> None:

@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from affordflow.conventions import check_window, is_class_index, is_lowdim
+from affordflow.nn.int8 import cpu_has_int8_kernels, has_int8_layers, int8_inference_copy
 from affordflow.nn.lowp import InferenceCopy, cpu_has_amx_bf16
 from affordflow.registry import NETWORKS, OBS_ENCODERS, SAMPLERS
 
@@ -35,11 +36,11 @@ from .normalizer import Normalizer
 
 #: seed of the noise drawn during validation (see Policy.on_validation_epoch_start)
 VALIDATION_SEED = 0
-INFERENCE_PRECISIONS = ("auto", "fp32", "bf16")
-#: samplers whose bf16 chunks stay within 2e-2 of fp32 (normalized units) on the paper-size
-#: U-Net (docs/performance.md); the diffusion samplers amplify the network's error past
-#: that, so "auto" keeps them in fp32
-BF16_AUTO_SAMPLERS = ("flow", "regression")
+INFERENCE_PRECISIONS = ("auto", "fp32", "bf16", "int8")
+#: samplers whose bf16 and int8 chunks stay within 2e-2 of fp32 (normalized units) on the
+#: paper-size U-Net (docs/performance.md); the diffusion samplers amplify the network's
+#: error past that, so "auto" keeps them in fp32
+LOWP_AUTO_SAMPLERS = ("flow", "regression")
 
 
 class Policy(L.LightningModule):
@@ -71,10 +72,12 @@ class Policy(L.LightningModule):
             compared with the demonstrations (`val/action_mse`); 0 turns it off.
         inference_precision: weights `predict_chunk` / `predict_action` run with: fp32, bf16
             (a bf16 copy of the weights, refreshed whenever they change; see
-            affordflow/nn/lowp.py and docs/performance.md for speed and error), or auto =
-            bf16 for the flow and regression samplers on a CPU with AMX bf16 (where it was
-            measured faster and within tolerance), fp32 elsewhere. Training and validation
-            always run the fp32 weights.
+            affordflow/nn/lowp.py and docs/performance.md for speed and error), int8 (an
+            int8 copy of the layers with 1M+ weights, likewise; affordflow/nn/int8.py), or
+            auto = for the flow and regression samplers on CPU, bf16 where the CPU has AMX
+            bf16, else int8 for a batch of 1 where the network has such layers and the CPU
+            torch's x86 int8 kernels (where each was measured faster and within
+            tolerance), fp32 elsewhere. Training and validation always run the fp32 weights.
     """
 
     #: constructor arguments taken from the datamodule (fit.py links them)
@@ -124,7 +127,10 @@ class Policy(L.LightningModule):
         if inference_precision not in INFERENCE_PRECISIONS:
             raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {inference_precision!r}")
         self.inference_precision = inference_precision
-        self._inference_copy = InferenceCopy()  # a plain object: never in the state_dict
+        # plain objects: never in the state_dict
+        self._inference_copy = InferenceCopy()
+        self._int8_copy = InferenceCopy(build=int8_inference_copy)
+        self._int8_layers_of: tuple | None = None  # (model, whether it has layers the int8 copy converts)
         self._first_nonfinite: torch.Tensor | None = None  # see _check_finite
 
     @staticmethod
@@ -166,18 +172,30 @@ class Policy(L.LightningModule):
     def _eval_model(self) -> nn.ModuleDict:
         return self.ema.averaged if self.ema is not None else self.model
 
-    def _inference_model(self) -> nn.ModuleDict:
-        """The eval model, or its bf16 copy where `inference_precision` asks for it."""
+    def _inference_model(self, batch: int | None = None) -> nn.ModuleDict:
+        """The eval model, or its bf16 / int8 copy where `inference_precision` asks for it
+        (for "auto", int8 only for a batch of 1, where it was measured within tolerance:
+        one activation scale per call serves a larger batch worse)."""
         model = self._eval_model()
         precision = self.inference_precision
         if precision == "auto":
-            auto = self.device.type == "cpu" and cpu_has_amx_bf16() and self.hparams.sampler in BF16_AUTO_SAMPLERS
-            precision = "bf16" if auto else "fp32"
+            precision = "fp32"
+            if self.device.type == "cpu" and self.hparams.sampler in LOWP_AUTO_SAMPLERS:
+                if cpu_has_amx_bf16():
+                    precision = "bf16"
+                elif batch == 1 and cpu_has_int8_kernels() and self._has_int8_layers(model):
+                    precision = "int8"
         if precision == "fp32":
             return model
         if self.device.type != "cpu":
             raise ValueError(f"inference_precision={self.inference_precision!r} is for CPU inference; this policy is on {self.device}")
-        return self._inference_copy.get(model)
+        return (self._int8_copy if precision == "int8" else self._inference_copy).get(model)
+
+    def _has_int8_layers(self, model: nn.Module) -> bool:
+        # the layer sizes are fixed for a model: walk it once, not per call
+        if self._int8_layers_of is None or self._int8_layers_of[0] is not model:
+            self._int8_layers_of = (model, has_int8_layers(model))
+        return self._int8_layers_of[1]
 
     # -------------------------------------------------------------- training
     def compute_loss(self, batch: dict, model: nn.ModuleDict) -> torch.Tensor:
@@ -316,7 +334,7 @@ class Policy(L.LightningModule):
         if not bool(self.normalizer.fitted):
             raise RuntimeError("the policy's normalizer is not fitted: train it (fit) or load a trained checkpoint")
         obs = {key: self._as_tensor(key, value) for key, value in obs.items()}
-        model = self._inference_model()
+        model = self._inference_model(batch=len(next(iter(obs.values()))) if obs else None)
         # only the model that runs needs eval mode (the EMA and bf16 copies always are in
         # it); switching the whole policy walks ~1000 modules twice, ~4 ms per call at paper size
         was_training = model.training
