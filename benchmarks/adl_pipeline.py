@@ -18,6 +18,8 @@ trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 
     transformer BC, ground truth     one deterministic prediction
     flow / DDPM-16 (transformer)     opt-in (--rows flow_transformer ddpm_transformer): the two
                                      samplers on BC's own network, ground-truth heatmaps
+    flow-1, ground-truth heatmaps    opt-in (--rows flow_1): the first row's policy sampled
+                                     with one Euler step instead of the config's 16
 Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
 (each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
 split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
@@ -54,6 +56,8 @@ PAPER_IMAGE_SIZE = 224
 GT, PREDICTED, TRAINED_ON_PREDICTED = "gt", "predicted", "trained_on_predicted"
 ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted for both), sampler steps, key
     ("flow, ground-truth heatmaps", "flow", GT, None, "gt"),
+    # the ground-truth flow policy (the "gt" row's run, reused) sampled with one Euler step (opt-in)
+    ("flow-1, ground-truth heatmaps", "flow", GT, 1, "flow_1"),
     ("flow, predicted heatmaps", "flow", PREDICTED, None, "predicted"),
     ("flow, trained on predicted heatmaps", "flow", TRAINED_ON_PREDICTED, None, "trained_on_predicted"),
     ("flow, end to end (RGB + task)", "flow_e2e", GT, None, "e2e"),
@@ -65,7 +69,8 @@ ROWS = [  # label, model, heatmaps (gt; predicted for validation only; predicted
 ]
 ROW_KEYS = [row[-1] for row in ROWS]
 SAME_NETWORK_ROWS = ("flow_transformer", "ddpm_transformer")
-DEFAULT_ROWS = [key for key in ROW_KEYS if key not in SAME_NETWORK_ROWS]
+OPT_IN_ROWS = (*SAME_NETWORK_ROWS, "flow_1")
+DEFAULT_ROWS = [key for key in ROW_KEYS if key not in OPT_IN_ROWS]
 BASE = "configs/adl_flow.yaml"
 DELTAS = {"flow": [], "flow_e2e": ["configs/adl/flow_e2e.yaml"], "ddpm": ["configs/adl/ddpm.yaml"],
           "bc": ["configs/adl/bc.yaml"], "flow_transformer": ["configs/adl/flow_transformer.yaml"],
@@ -261,6 +266,7 @@ def table_checks(rows: dict[str, dict]) -> tuple[dict, dict]:
         "flow < DDPM < BC": (("gt", "ddpm", "bc"), lambda flow, ddpm, bc: flow < ddpm < bc),
         "on BC's network: flow < DDPM < BC": (("flow_transformer", "ddpm_transformer", "bc"),
                                               lambda flow, ddpm, bc: flow < ddpm < bc),
+        "flow-1 < DDPM < BC": (("flow_1", "ddpm", "bc"), lambda flow, ddpm, bc: flow < ddpm < bc),
     }
     quotients = {"predicted / ground truth": ("predicted", "gt"),
                  "trained on predicted / ground truth": ("trained_on_predicted", "gt")}
@@ -314,7 +320,8 @@ def main() -> None:
                         help="train every row with seeds 0..N-1 and report the mean (and spread) over them")
     parser.add_argument("--rows", nargs="+", choices=ROW_KEYS, default=DEFAULT_ROWS,
                         help="run these rows only (the checks and ratios need their rows; default: all but "
-                             f"{' and '.join(SAME_NETWORK_ROWS)}, the flow and DDPM samplers on BC's transformer)")
+                             f"{' and '.join(SAME_NETWORK_ROWS)}, the flow and DDPM samplers on BC's transformer, "
+                             "and flow_1, the ground-truth flow policy sampled with one step)")
     parser.add_argument("--demonstrations", type=int, default=0,
                         help="also report the error to the nearest of this many demonstrations of each held-out "
                              "scene and task (the stored one and more drawn from the generator; 0: off)")

@@ -108,7 +108,9 @@ def test_heatmap_shift_trains_only_the_ground_truth_flow_policy_on_moved_blobs(l
     shifted = {key: pipeline.shift_overrides(model, heatmaps, 2.5) for _, model, heatmaps, _, key in pipeline.ROWS}
     assert shifted == {"gt": ["--data.init_args.heatmap_shift_px=2.5"], "predicted": ["--data.init_args.heatmap_shift_px=2.5"],
                        "trained_on_predicted": [], "e2e": [], "ddpm": [], "bc": [], "flow_transformer": [],
-                       "ddpm_transformer": []}
+                       "ddpm_transformer": [],
+                       # the "gt" row's policy sampled with one step: the same (shifted) run
+                       "flow_1": ["--data.init_args.heatmap_shift_px=2.5"]}
     assert pipeline.shift_overrides("flow", pipeline.GT, 0.0) == []  # off: the default table's runs
     # the option is one fit understands
     configs = ["--config", str(REPO / pipeline.BASE)]
@@ -240,3 +242,42 @@ def test_seeds_and_demonstrations_must_be_valid_counts(tmp_path, monkeypatch, lo
     with pytest.raises(SystemExit) as exit_info:
         pipeline.main()
     assert exit_info.value.code == 2
+
+
+def test_flow_1_row_samples_the_ground_truth_flow_policy_with_one_step(tmp_path, monkeypatch, load_benchmark):
+    """--rows gt flow_1 ddpm bc: the flow-1 row is the "gt" row's own run (trained once), sampled
+    with one Euler step, and the ordering is checked for it too. Training and scoring are faked."""
+    pipeline = load_benchmark("adl_pipeline")
+    assert "flow_1" not in pipeline.DEFAULT_ROWS  # opt-in: the default table stays the paper's
+    trained, steps_seen = [], []
+
+    def fake_train(model, space, work_dir, overrides, deltas=None):
+        trained.append((model, tuple(overrides)))
+        return model
+
+    def fake_errors(policy, datamodule, steps, batches, demonstrations):
+        steps_seen.append((policy, steps))
+        return {"error": {("flow", None): 7.0, ("flow", 1): 5.0, ("ddpm", 16): 6.0, ("bc", None): 6.5}[policy, steps]}
+
+    class FakeDataModule:
+        val_set, batch_size, image_size = range(100), 32, 96
+
+    monkeypatch.setattr(pipeline, "train", fake_train)
+    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
+    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
+    monkeypatch.setattr(pipeline, "trajectory_errors", fake_errors)
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [])
+    from affordflow.policies import Policy
+
+    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
+        "eval": lambda self: ckpt})())
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--rows", "gt", "flow_1", "ddpm", "bc",
+                                      "--prediction", "sample", "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+    assert steps_seen == [("flow", None), ("flow", 1), ("ddpm", 16), ("bc", None)]
+    flow_runs = {overrides for model, overrides in trained if model == "flow"}
+    assert len(flow_runs) == 1  # gt, flow_1 and the overlays: one flow policy
+    result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
+    assert result["rows"][1]["method"] == "flow-1, ground-truth heatmaps"
+    assert result["checks"] == {"error_2d_px": {"flow < DDPM < BC": False, "flow-1 < DDPM < BC": True}}

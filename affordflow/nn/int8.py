@@ -10,9 +10,10 @@ bits: `reduce_range`, which fbgemm's AVX2 kernels need against overflow). Layers
 fewer than `min_weights` weights stay fp32: the first and last layers and the FiLM and
 time-embedding projections hold little of the bytes and most of the error.
 
-Measured on a 2-core AMD EPYC (AVX2; benchmarks/one_step_inference.py, docs/performance.md):
-the flow-1 chunk of the paper-size U-Net at batch 1 takes a third of the fp32 time, with
-chunks within 2e-2 of fp32 in normalized action units.
+Measured on a 2-core AMD EPYC (AVX2) and a 2-core Xeon with AVX-512 but no AMX
+(benchmarks/one_step_inference.py, docs/performance.md): the flow-1 chunk of the paper-size
+U-Net at batch 1 takes 38-47% of the fp32 time of the previous kernels, with chunks within
+2e-2 of fp32 in normalized action units.
 
 torch marks its quantized tensor types as deprecated (pytorch issue 184982); the ops are
 in torch 2.14, which this project pins.
