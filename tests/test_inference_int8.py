@@ -7,7 +7,7 @@ from torch import nn
 
 import affordflow.nn.int8 as int8
 from affordflow.nn.int8 import Int8Conv1d, Int8Linear, cpu_has_int8_kernels, has_int8_layers, int8_inference_copy
-from affordflow.nn.lowp import bf16_inference_copy
+from affordflow.nn.lowp import bf16_inference_copy, convert_layers
 from affordflow.policies import Policy
 from affordflow.registry import NETWORKS
 
@@ -30,12 +30,8 @@ def relative_error(out: torch.Tensor, ref: torch.Tensor) -> float:
 def test_layers_match_fp32(layer):
     torch.manual_seed(0)
     x = torch.randn(3, 5, 16) if isinstance(layer, nn.Linear) else torch.randn(3, 16, 12)
-    if isinstance(layer, nn.Linear):
-        converted = Int8Linear.from_linear(layer)
-    elif isinstance(layer, nn.ConvTranspose1d):
-        converted = Int8Conv1d.from_conv_transpose(layer)
-    else:
-        converted = Int8Conv1d.from_conv(layer)
+    converted = convert_layers(layer, Int8Linear, Int8Conv1d)  # the layer's own kind of converted layer
+    assert isinstance(converted, Int8Linear if isinstance(layer, nn.Linear) else Int8Conv1d)
     with torch.no_grad():
         ref, out = layer(x), converted(x)
     assert out.shape == ref.shape and out.dtype == torch.float32

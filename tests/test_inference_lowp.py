@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from affordflow.nn.lowp import Bf16Conv1d, Bf16Linear, InferenceCopy, bf16_inference_copy
+from affordflow.nn.lowp import Bf16Conv1d, Bf16Linear, InferenceCopy, bf16_inference_copy, convert_layers
 from affordflow.policies import Policy
 from affordflow.registry import NETWORKS
 
@@ -24,12 +24,8 @@ def relative_error(out: torch.Tensor, ref: torch.Tensor) -> float:
 def test_layers_match_fp32(layer):
     torch.manual_seed(0)
     x = torch.randn(3, 5, 8) if isinstance(layer, nn.Linear) else torch.randn(3, 8, 12)
-    if isinstance(layer, nn.Linear):
-        converted = Bf16Linear.from_linear(layer)
-    elif isinstance(layer, nn.ConvTranspose1d):
-        converted = Bf16Conv1d.from_conv_transpose(layer)
-    else:
-        converted = Bf16Conv1d.from_conv(layer)
+    converted = convert_layers(layer, Bf16Linear, Bf16Conv1d)  # the layer's own kind of converted layer
+    assert isinstance(converted, Bf16Linear if isinstance(layer, nn.Linear) else Bf16Conv1d)
     with torch.no_grad():
         ref, out = layer(x), converted(x)
     assert out.shape == ref.shape and out.dtype == torch.float32
