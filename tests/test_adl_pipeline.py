@@ -19,6 +19,25 @@ from affordflow.sim.adl.tasks import TASKS
 REPO = Path(__file__).resolve().parents[1]
 
 
+class FakeDataModule:
+    """What the benchmark's bookkeeping reads of a validation set."""
+    val_set, batch_size, image_size = range(100), 32, 96
+
+
+def fake_training_and_scoring(monkeypatch, pipeline, train, errors, validation_data=None):
+    """Fake the benchmark's training (`train` returns a stand-in for the checkpoint), its data
+    and its scoring (`errors` gets that stand-in as the policy: Policy.load_from_checkpoint(
+    ckpt).eval() returns ckpt)."""
+    from affordflow.policies import Policy
+
+    monkeypatch.setattr(pipeline, "train", train)
+    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
+    monkeypatch.setattr(pipeline, "validation_data", validation_data or (lambda ckpt, source: FakeDataModule()))
+    monkeypatch.setattr(pipeline, "trajectory_errors", errors)
+    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
+        "eval": lambda self: ckpt})())
+
+
 def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkeypatch, load_benchmark):
     pipeline = load_benchmark("adl_pipeline")
     (tmp_path / "configs" / "adl").mkdir(parents=True)
@@ -133,22 +152,12 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
         trained.append((model, space, tuple(seeds)))
         return (model, seeds[0] if seeds else 0)
 
-    class FakeDataModule:
-        val_set, batch_size, image_size = range(100), 32, 96
-
-    monkeypatch.setattr(pipeline, "train", fake_train)
-    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
     validation_sets = []
-    monkeypatch.setattr(pipeline, "validation_data",
-                        lambda ckpt, source: validation_sets.append(ckpt) or FakeDataModule())
-    monkeypatch.setattr(pipeline, "trajectory_errors",
-                        lambda policy, datamodule, steps, batches, demonstrations: {"error": errors[policy]})
+    fake_training_and_scoring(monkeypatch, pipeline, fake_train,
+                              lambda policy, datamodule, steps, batches, demonstrations: {"error": errors[policy]},
+                              validation_data=lambda ckpt, source: validation_sets.append(ckpt) or FakeDataModule())
     # the overlays come from the seed-0 flow policy of the table
     monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [f"overlay of {policy}"])
-    from affordflow.policies import Policy
-
-    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
-        "eval": lambda self: ckpt})())
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
                                       str(tmp_path / "work"), "--spaces", "2d", "--seeds", "3",
                                       "--rows", "gt", "ddpm", "bc", "--figures", str(tmp_path / "figures")])
@@ -198,17 +207,8 @@ def test_same_network_rows_run_flow_and_ddpm_on_bcs_transformer(tmp_path, monkey
         steps_seen[policy] = steps
         return {"error": errors[policy]}
 
-    class FakeDataModule:
-        val_set, batch_size, image_size = range(100), 32, 96
-
-    monkeypatch.setattr(pipeline, "train", lambda model, space, work_dir, overrides, deltas=None: model)
-    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
-    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
-    monkeypatch.setattr(pipeline, "trajectory_errors", fake_errors)
-    from affordflow.policies import Policy
-
-    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
-        "eval": lambda self: ckpt})())
+    fake_training_and_scoring(monkeypatch, pipeline, lambda model, space, work_dir, overrides, deltas=None: model,
+                              fake_errors)
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
                                       str(tmp_path / "work"), "--spaces", "2d", "--rows", "bc", "flow_transformer",
                                       "ddpm_transformer", "--figures", str(tmp_path / "figures")])
@@ -259,18 +259,8 @@ def test_flow_1_row_samples_the_ground_truth_flow_policy_with_one_step(tmp_path,
         steps_seen.append((policy, steps))
         return {"error": {("flow", None): 7.0, ("flow", 1): 5.0, ("ddpm", 16): 6.0, ("bc", None): 6.5}[policy, steps]}
 
-    class FakeDataModule:
-        val_set, batch_size, image_size = range(100), 32, 96
-
-    monkeypatch.setattr(pipeline, "train", fake_train)
-    monkeypatch.setattr(pipeline, "affordance_data", lambda ckpt: {})
-    monkeypatch.setattr(pipeline, "validation_data", lambda ckpt, source: FakeDataModule())
-    monkeypatch.setattr(pipeline, "trajectory_errors", fake_errors)
+    fake_training_and_scoring(monkeypatch, pipeline, fake_train, fake_errors)
     monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [])
-    from affordflow.policies import Policy
-
-    monkeypatch.setattr(Policy, "load_from_checkpoint", lambda ckpt, map_location: type("P", (), {
-        "eval": lambda self: ckpt})())
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
                                       str(tmp_path / "work"), "--spaces", "2d", "--rows", "gt", "flow_1", "ddpm", "bc",
                                       "--prediction", "sample", "--figures", str(tmp_path / "figures")])
