@@ -4,7 +4,7 @@
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
         [--prediction shipped|sample] [--seeds N] [--rows gt predicted trained_on_predicted e2e ddpm bc
         flow_transformer ddpm_transformer]
-        [--demonstrations K] [--heatmap_shift_px S]
+        [--demonstrations K] [--heatmap_shift_px S] [--flow_steps N]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
 saved next to its checkpoint, so no held-out scene was seen by either model), the
@@ -20,6 +20,9 @@ trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 
                                      samplers on BC's own network, ground-truth heatmaps
     flow-1, ground-truth heatmaps    opt-in (--rows flow_1): the first row's policy sampled
                                      with one Euler step instead of the config's 16
+`--flow_steps N` samples every flow row (ground truth, predicted, trained on predicted, end to
+end) with N Euler steps instead of the config's 16: `--flow_steps 1` is the table in the
+setting `affordflow.predict` runs by default and the latency section measures.
 Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
 (each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
 split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
@@ -176,6 +179,17 @@ def validation_data(ckpt: Path, heatmap_source: str | None):
     return datamodule
 
 
+FLOW_MODELS = ("flow", "flow_e2e", "flow_transformer")
+
+
+def sampling(label: str, model: str, steps: int | None, key: str, flow_steps: int | None) -> tuple[str, int | None]:
+    """A row's label and sampler steps under --flow_steps: every flow row but the opt-in
+    flow_1 (one step already) takes `flow_steps` and says so in its label ("flow-1, ...")."""
+    if flow_steps is None or model not in FLOW_MODELS or key == "flow_1":
+        return label, steps
+    return label.replace("flow", f"flow-{flow_steps}", 1), flow_steps
+
+
 def trajectory_errors(policy, datamodule, steps: int | None, max_batches: int | None = None,
                       demonstrations: torch.Tensor | None = None) -> dict[str, float]:
     """{"error": mean per-waypoint error to the stored demonstration} over the held-out
@@ -282,8 +296,9 @@ def table_checks(rows: dict[str, dict]) -> tuple[dict, dict]:
     return checks, ratios
 
 
-def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path) -> list[Path]:
-    """One picture per task: a held-out scene, the task's prompt, predicted heatmap and trajectory."""
+def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path, num_steps: int | None = None) -> list[Path]:
+    """One picture per task: a held-out scene, the task's prompt, predicted heatmap and
+    trajectory (sampled with `num_steps`; None: the policy's configured steps)."""
     from affordflow.datamodules.adl import storage
     from affordflow.predict import Pipeline, draw_overlay
     from affordflow.sim.adl.tasks import TASKS
@@ -295,7 +310,7 @@ def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path) -> list[
     paths = []
     for index, task in enumerate(TASKS):
         scene = storage.read_scene(root, val_scenes[index % len(val_scenes)])
-        prediction = pipeline.predict(scene["rgb"], task, depth=scene["depth"], num_steps=None,
+        prediction = pipeline.predict(scene["rgb"], task, depth=scene["depth"], num_steps=num_steps,
                                       generator=torch.Generator().manual_seed(index))
         path = out_dir / f"{index:02d}_{task.replace(' ', '_')}.png"
         draw_overlay(scene["rgb"], prediction, path)
@@ -328,8 +343,13 @@ def main() -> None:
     parser.add_argument("--heatmap_shift_px", type=float, default=0.0,
                         help="train the ground-truth-heatmap flow policy on blobs moved by a Gaussian offset of this "
                              "standard deviation (pixels at the policy's image size; default 0: the labels as they are)")
+    parser.add_argument("--flow_steps", type=int, default=None,
+                        help="sample every flow row with this many Euler steps (default: the config's 16; "
+                             "1: the setting affordflow.predict runs by default)")
     parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
     args = parser.parse_args()
+    if args.flow_steps is not None and args.flow_steps < 1:
+        parser.error(f"--flow_steps must be at least 1 Euler step, got {args.flow_steps}")
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}")
     if not args.heatmap_shift_px >= 0:
@@ -351,6 +371,7 @@ def main() -> None:
     for label, model, heatmaps, steps, key in ROWS:
         if key not in args.rows:
             continue
+        label, steps = sampling(label, model, steps, key, args.flow_steps)
         row = {"method": label}
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
@@ -379,11 +400,13 @@ def main() -> None:
     if "2d" in args.spaces and "gt" in args.rows:
         flow_2d = train("flow", "2d", work_dir, overrides + prediction_overrides("flow", args.prediction)
                         + shift_overrides("flow", GT, args.heatmap_shift_px))
-        figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures)]
+        figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures,
+                                            args.flow_steps)]
     work_dir.mkdir(parents=True, exist_ok=True)
     (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,
                                                              "figures": figures, "overrides": overrides,
                                                              "prediction": args.prediction, "seeds": args.seeds,
+                                                             "flow_steps": args.flow_steps,
                                                              "demonstrations": args.demonstrations,
                                                              "heatmap_shift_px": args.heatmap_shift_px},
                                                             indent=1))
@@ -414,6 +437,8 @@ def main() -> None:
             lines.append(f"{key}: " + "; ".join(parts))
     if args.seeds > 1:
         lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
+    if args.flow_steps is not None:
+        lines.append(f"(every flow row sampled with {args.flow_steps} Euler step{'s' if args.flow_steps > 1 else ''})")
     text = "\n".join(lines) + "\n"
     (work_dir / "adl_pipeline.md").write_text(text)
     print(text)

@@ -157,7 +157,7 @@ def test_seeds_average_each_row_and_rows_limit_the_checks(tmp_path, monkeypatch,
                               lambda policy, datamodule, steps, batches, demonstrations: {"error": errors[policy]},
                               validation_data=lambda ckpt, source: validation_sets.append(ckpt) or FakeDataModule())
     # the overlays come from the seed-0 flow policy of the table
-    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [f"overlay of {policy}"])
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out, steps: [f"overlay of {policy}"])
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
                                       str(tmp_path / "work"), "--spaces", "2d", "--seeds", "3",
                                       "--rows", "gt", "ddpm", "bc", "--figures", str(tmp_path / "figures")])
@@ -260,7 +260,7 @@ def test_flow_1_row_samples_the_ground_truth_flow_policy_with_one_step(tmp_path,
         return {"error": {("flow", None): 7.0, ("flow", 1): 5.0, ("ddpm", 16): 6.0, ("bc", None): 6.5}[policy, steps]}
 
     fake_training_and_scoring(monkeypatch, pipeline, fake_train, fake_errors)
-    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out: [])
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out, steps: [])
     monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
                                       str(tmp_path / "work"), "--spaces", "2d", "--rows", "gt", "flow_1", "ddpm", "bc",
                                       "--prediction", "sample", "--figures", str(tmp_path / "figures")])
@@ -271,3 +271,38 @@ def test_flow_1_row_samples_the_ground_truth_flow_policy_with_one_step(tmp_path,
     result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
     assert result["rows"][1]["method"] == "flow-1, ground-truth heatmaps"
     assert result["checks"] == {"error_2d_px": {"flow < DDPM < BC": False, "flow-1 < DDPM < BC": True}}
+
+
+def test_flow_steps_samples_every_flow_row_and_the_overlays_with_that_many_steps(tmp_path, monkeypatch,
+                                                                                  load_benchmark):
+    """--flow_steps 1: every flow row (ground truth, predicted, trained on predicted, end to end)
+    is sampled with one Euler step and labelled so; DDPM keeps its 16, BC its one prediction;
+    the ordering and the ratios are then those of the one-step flow policy. Faked as above."""
+    pipeline = load_benchmark("adl_pipeline")
+    steps_seen, overlay_steps = {}, []
+
+    def fake_errors(policy, datamodule, steps, batches, demonstrations):
+        steps_seen[policy] = steps
+        return {"error": {"flow": 5.0, "flow_e2e": 9.0, "ddpm": 6.0, "bc": 6.5}[policy]}
+
+    fake_training_and_scoring(monkeypatch, pipeline, lambda model, space, work_dir, overrides, deltas=None: model,
+                              fake_errors)
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out, steps:
+                        overlay_steps.append(steps) or [])
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--rows", "gt", "predicted", "e2e",
+                                      "ddpm", "bc", "--flow_steps", "1", "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+    assert steps_seen == {"flow": 1, "flow_e2e": 1, "ddpm": 16, "bc": None}
+    assert overlay_steps == [1]
+    result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
+    assert [row["method"] for row in result["rows"]] == [
+        "flow-1, ground-truth heatmaps", "flow-1, predicted heatmaps", "flow-1, end to end (RGB + task)",
+        "DDPM-16, ground-truth heatmaps", "transformer BC, ground-truth heatmaps"]
+    assert result["flow_steps"] == 1
+    assert result["checks"]["error_2d_px"]["flow < DDPM < BC"] is True
+    assert "every flow row sampled with 1 Euler step" in (tmp_path / "work" / "adl_pipeline.md").read_text()
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--flow_steps", "0"])
+    with pytest.raises(SystemExit) as exit_info:
+        pipeline.main()
+    assert exit_info.value.code == 2
