@@ -4,7 +4,7 @@
         [--work_dir runs/adl_pipeline] [--spaces 2d 3d] [--max_steps 1000] [--train_fraction 0.25] [--eval_batches N]
         [--prediction shipped|sample] [--seeds N] [--rows gt predicted trained_on_predicted e2e ddpm bc
         flow_transformer ddpm_transformer]
-        [--demonstrations K] [--heatmap_shift_px S] [--flow_steps N]
+        [--demonstrations K] [--heatmap_shift_px S] [--flow_steps N] [--task_input]
 
 On the held-out scenes of the affordance model's own split (read from the config.yaml
 saved next to its checkpoint, so no held-out scene was seen by either model), the
@@ -23,6 +23,9 @@ trajectory error (2D: pixels at the policy's image size, also scaled to 224 px; 
 `--flow_steps N` samples every flow row (ground truth, predicted, trained on predicted, end to
 end) with N Euler steps instead of the config's 16: `--flow_steps 1` is the table in the
 setting `affordflow.predict` runs by default and the latency section measures.
+`--task_input` gives every policy that reads heatmaps the task as well, as a learned embedding
+(the end-to-end row's input; the pipeline knows the task, it maps the instruction to it): a
+summed map does not say which blob is which part, and a predicted map can miss a part.
 Policies are trained with the shipped configs (`configs/adl_flow.yaml` + `configs/adl/*.yaml`)
 (each trained once into --work_dir and reused; a killed run resumes), on the affordance model's data and
 split (`--train_fraction` of its training scenes; its validation scenes are the held-out set).
@@ -99,6 +102,17 @@ def shift_overrides(model: str, heatmaps: str, shift_px: float) -> list[str]:
     blobs move at random (ADLPolicyDataModule's heatmap_shift_px); no option at 0, so its runs
     are the default table's."""
     return [f"--data.init_args.heatmap_shift_px={shift_px}"] if shift_px and model == "flow" and heatmaps != TRAINED_ON_PREDICTED else []
+
+
+def task_overrides(model: str, task_input: bool) -> list[str]:
+    """--task_input: the fit options that add the task id to a heatmap policy's observation
+    (none for the end-to-end row, which reads the task already, or without the flag, so the
+    default table's runs are reused)."""
+    from affordflow.sim.adl.tasks import TASKS
+
+    if not task_input or model == "flow_e2e":
+        return []
+    return ["--data.init_args.include_task_id=true", f"--model.init_args.obs_encoder_kwargs.num_tasks={len(TASKS)}"]
 
 
 def affordance_data(ckpt: Path) -> dict:
@@ -346,6 +360,8 @@ def main() -> None:
     parser.add_argument("--flow_steps", type=int, default=None,
                         help="sample every flow row with this many Euler steps (default: the config's 16; "
                              "1: the setting affordflow.predict runs by default)")
+    parser.add_argument("--task_input", action="store_true",
+                        help="every policy that reads heatmaps also reads the task (a learned embedding)")
     parser.add_argument("--figures", type=Path, default=Path("docs/images/pipeline"))
     args = parser.parse_args()
     if args.flow_steps is not None and args.flow_steps < 1:
@@ -372,6 +388,8 @@ def main() -> None:
         if key not in args.rows:
             continue
         label, steps = sampling(label, model, steps, key, args.flow_steps)
+        task = task_overrides(model, args.task_input)
+        label += " + task" if task else ""
         row = {"method": label}
         # trained on predicted maps: its saved config validates on them too (one run per affordance model)
         trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
@@ -379,7 +397,8 @@ def main() -> None:
             errors, datamodule = [], None
             for seed in range(args.seeds):
                 ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction)
-                             + shift_overrides(model, heatmaps, args.heatmap_shift_px) + trained_on + seed_overrides(seed))
+                             + shift_overrides(model, heatmaps, args.heatmap_shift_px) + trained_on + task
+                             + seed_overrides(seed))
                 # the seeds differ in seed_everything only, not in the data: one validation set
                 # per row and space (its predicted maps, where used, are made once)
                 if datamodule is None:
@@ -399,14 +418,14 @@ def main() -> None:
     figures = []
     if "2d" in args.spaces and "gt" in args.rows:
         flow_2d = train("flow", "2d", work_dir, overrides + prediction_overrides("flow", args.prediction)
-                        + shift_overrides("flow", GT, args.heatmap_shift_px))
+                        + shift_overrides("flow", GT, args.heatmap_shift_px) + task_overrides("flow", args.task_input))
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures,
                                             args.flow_steps)]
     work_dir.mkdir(parents=True, exist_ok=True)
     (work_dir / "adl_pipeline.json").write_text(json.dumps({"rows": results, "checks": checks, "ratios": ratios,
                                                              "figures": figures, "overrides": overrides,
                                                              "prediction": args.prediction, "seeds": args.seeds,
-                                                             "flow_steps": args.flow_steps,
+                                                             "flow_steps": args.flow_steps, "task_input": args.task_input,
                                                              "demonstrations": args.demonstrations,
                                                              "heatmap_shift_px": args.heatmap_shift_px},
                                                             indent=1))

@@ -306,3 +306,32 @@ def test_flow_steps_samples_every_flow_row_and_the_overlays_with_that_many_steps
     with pytest.raises(SystemExit) as exit_info:
         pipeline.main()
     assert exit_info.value.code == 2
+
+
+def test_task_input_adds_the_task_to_every_heatmap_policy_but_not_end_to_end(tmp_path, monkeypatch, load_benchmark):
+    """--task_input: the flow (ground truth, predicted, trained on predicted), DDPM and BC policies
+    are trained with the task id in their observation and labelled "+ task"; the end-to-end row
+    reads the task already and keeps its run. Training and scoring are faked."""
+    pipeline = load_benchmark("adl_pipeline")
+    assert pipeline.task_overrides("flow", False) == pipeline.task_overrides("flow_e2e", True) == []
+    assert pipeline.task_overrides("bc", True) == ["--data.init_args.include_task_id=true",
+                                                   f"--model.init_args.obs_encoder_kwargs.num_tasks={len(TASKS)}"]
+    trained = []
+
+    def fake_train(model, space, work_dir, overrides, deltas=None):
+        trained.append((model, "--data.init_args.include_task_id=true" in overrides))
+        return model
+
+    fake_training_and_scoring(monkeypatch, pipeline, fake_train, lambda policy, datamodule, steps, batches,
+                              demonstrations: {"error": 5.0})
+    monkeypatch.setattr(pipeline, "overlays", lambda affordance, policy, datamodule, out, steps: [])
+    monkeypatch.setattr(sys, "argv", ["adl_pipeline.py", "--affordance", str(tmp_path / "a.ckpt"), "--work_dir",
+                                      str(tmp_path / "work"), "--spaces", "2d", "--task_input",
+                                      "--figures", str(tmp_path / "figures")])
+    pipeline.main()
+    assert {model: with_task for model, with_task in trained} == {"flow": True, "flow_e2e": False, "ddpm": True,
+                                                                  "bc": True}
+    result = json.loads((tmp_path / "work" / "adl_pipeline.json").read_text())
+    assert [row["method"] for row in result["rows"]] == [
+        label + ("" if key == "e2e" else " + task") for label, *_, key in pipeline.ROWS if key in pipeline.DEFAULT_ROWS]
+    assert result["task_input"] is True
