@@ -56,6 +56,25 @@ def load_benchmark():
 
 
 @pytest.fixture(scope="session")
+def tiny_affordance_checkpoint():
+    """tiny_affordance_checkpoint(data_dir) -> last.ckpt of the tiny PT-deep trained 2 steps at
+    48 px on a generated 6-scene ADL dataset (under outputs/ of the current directory): an
+    affordance model whose maps the 96-px policies must resize."""
+    from affordflow.fit import main as fit
+
+    def train(data_dir: Path) -> Path:
+        module = fit(["--config", str(REPO / "configs" / "adl_affordance_pt_deep_tiny.yaml"), "--trainer.max_steps=2",
+                      "--trainer.callbacks=[]", "--progress_bar.refresh_rate=0", "--trainer.max_epochs=-1",
+                      "--trainer.limit_val_batches=1", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
+                      "--trainer.logger.save_dir=outputs", f"--data.init_args.data_dir={data_dir}",
+                      "--data.init_args.num_scenes=6", "--data.init_args.image_size=48",
+                      "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
+        return Path(module.trainer.log_dir) / "checkpoints" / "last.ckpt"
+
+    return train
+
+
+@pytest.fixture(scope="session")
 def adl_cache(tmp_path_factory) -> Path:
     """One cache folder for the embedded ADL datasets of this test session."""
     path = tmp_path_factory.mktemp("affordflow_cache")

@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from affordflow.fit import main as fit
 from affordflow.sim.adl.generate import generate_dataset
 from affordflow.sim.adl.tasks import TASKS
 
@@ -60,17 +59,12 @@ def test_a_finished_run_is_reused_until_its_config_text_changes(tmp_path, monkey
     assert second != first and len(trained) == 2  # the edited config trained anew
 
 
-def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch, load_benchmark):
+def test_adl_pipeline_trains_evaluates_and_reports_every_row(tmp_path, monkeypatch, load_benchmark,
+                                                           tiny_affordance_checkpoint):
     data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
     monkeypatch.chdir(tmp_path)
     # the affordance model at half the policies' image size: its maps are resized for them
-    affordance = fit(["--config", str(REPO / "configs" / "adl_affordance_pt_deep_tiny.yaml"), "--trainer.max_steps=2",
-                      "--trainer.callbacks=[]", "--progress_bar.refresh_rate=0", "--trainer.max_epochs=-1",
-                      "--trainer.limit_val_batches=1", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
-                      "--trainer.logger.save_dir=outputs", f"--data.init_args.data_dir={data}",
-                      "--data.init_args.num_scenes=6", "--data.init_args.image_size=48",
-                      "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
-    ckpt = Path(affordance.trainer.log_dir) / "checkpoints" / "last.ckpt"
+    ckpt = tiny_affordance_checkpoint(data)
 
     pipeline = load_benchmark("adl_pipeline")
     work, figures = tmp_path / "work", tmp_path / "figures"

@@ -11,11 +11,9 @@ import pytest
 import torch
 
 from affordflow.datamodules.adl.datamodules import ADLScenes
-from affordflow.fit import main as fit
 from affordflow.sim.adl.generate import generate_dataset
 from affordflow.sim.adl.tasks import TASKS
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 def test_rerendering_a_label_map_finds_its_own_parts(tmp_path, load_benchmark):
@@ -30,16 +28,11 @@ def test_rerendering_a_label_map_finds_its_own_parts(tmp_path, load_benchmark):
     assert (maps - labels).abs().max() < 0.2
 
 
-def test_ground_truth_and_predicted_columns_are_the_pipeline_rows(tmp_path, monkeypatch, load_benchmark, capsys):
+def test_ground_truth_and_predicted_columns_are_the_pipeline_rows(tmp_path, monkeypatch, load_benchmark, capsys,
+                                                                  tiny_affordance_checkpoint):
     data = generate_dataset(tmp_path / "adl", num_scenes=6, image_size=96, progress=False)
     monkeypatch.chdir(tmp_path)
-    affordance = fit(["--config", str(REPO / "configs" / "adl_affordance_pt_deep_tiny.yaml"), "--trainer.max_steps=2",
-                      "--trainer.callbacks=[]", "--progress_bar.refresh_rate=0", "--trainer.max_epochs=-1",
-                      "--trainer.limit_val_batches=1", "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
-                      "--trainer.logger.save_dir=outputs", f"--data.init_args.data_dir={data}",
-                      "--data.init_args.num_scenes=6", "--data.init_args.image_size=48",
-                      "--data.init_args.batch_size=4", "--data.init_args.num_workers=0"])
-    affordance_ckpt = Path(affordance.trainer.log_dir) / "checkpoints" / "last.ckpt"
+    affordance_ckpt = tiny_affordance_checkpoint(data)
     pipeline, cost = load_benchmark("adl_pipeline"), load_benchmark("heatmap_cost")
     overrides = [*pipeline.data_overrides(pipeline.affordance_data(affordance_ckpt), 1.0), "--trainer.max_steps=2",
                  "--trainer.max_epochs=-1", "--trainer.limit_val_batches=0", "--trainer.callbacks=[]"]
