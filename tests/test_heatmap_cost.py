@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -13,7 +12,6 @@ import torch
 from affordflow.datamodules.adl.datamodules import ADLScenes
 from affordflow.sim.adl.generate import generate_dataset
 from affordflow.sim.adl.tasks import TASKS
-
 
 
 def test_rerendering_a_label_map_finds_its_own_parts(tmp_path, load_benchmark):
