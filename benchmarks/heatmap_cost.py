@@ -28,28 +28,25 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from adl_pipeline import validation_data  # noqa: E402  (the benchmark's own split and loader)
 
-GROSS_MISS_PX = 10.0  # a fitted centre this far from every free labelled part: the wrong place
+GROSS_MISS_PX = 10.0  # a fitted centre this far from its matched labelled part: the wrong place
+KINDS = ("gt", "predicted", "rerendered")  # the three kinds of map, in the table's order
 
 
 def rerendered(maps: torch.Tensor, items: list[tuple[int, int]], scenes) -> tuple[torch.Tensor, list[float]]:
     """(B, S, S) label-style maps at each predicted map's fitted part centres, and the
     distance of every fitted centre to its matched labelled part."""
     from affordflow.datamodules.adl.labels import part_heatmaps
-    from affordflow.metrics.heatmap import gmm_centres
+    from affordflow.metrics.heatmap import gmm_centres, matched_distances
 
     size, out, distances = maps.shape[-1], [], []
     for heatmap, (scene, task) in zip(maps.numpy(), items):
         n = scenes.n_parts(scene, task)
         fitted = gmm_centres(heatmap, n)
-        labelled = scenes.parts_uv(scene, task)[:n]
-        cost = np.linalg.norm(fitted[:, None] - labelled[None], axis=-1)
-        rows, cols = linear_sum_assignment(cost)
-        distances.extend(cost[rows, cols].tolist())
+        distances.extend(matched_distances(fitted, scenes.parts_uv(scene, task)[:n]).tolist())
         out.append(torch.from_numpy(part_heatmaps(fitted, n, size, scenes.sigma)[1]))
     return torch.stack(out), distances
 
@@ -62,7 +59,7 @@ def heatmap_costs(policy, gt_data, predicted_data, steps: int | None, batches: i
 
     space = gt_data.trajectory_space
     items = predicted_data.val_set.items
-    generators = {kind: torch.Generator().manual_seed(0) for kind in ("gt", "predicted", "rerendered")}
+    generators = {kind: torch.Generator().manual_seed(0) for kind in KINDS}
     per_task: dict[str, dict[str, list[float]]] = {}
     distances, seen = [], 0
     for gt_batch, predicted_batch in zip(islice(gt_data.val_dataloader(), batches),
@@ -89,17 +86,16 @@ def heatmap_costs(policy, gt_data, predicted_data, steps: int | None, batches: i
 
 def table(costs: dict) -> str:
     unit = "cm" if costs["space"] == "3d" else "px"
-    kinds = ("gt", "predicted", "rerendered")
     lines = [f"| task | items | ground truth ({unit}) | predicted | re-rendered at fitted centres |",
              "|---|---:|---:|---:|---:|"]
-    everything = {kind: [] for kind in kinds}
+    everything = {kind: [] for kind in KINDS}
     for task, errors in costs["per_task"].items():
         lines.append(f"| {task} | {len(errors['gt'])} | "
-                     + " | ".join(f"{statistics.fmean(errors[kind]):.2f}" for kind in kinds) + " |")
-        for kind in kinds:
+                     + " | ".join(f"{statistics.fmean(errors[kind]):.2f}" for kind in KINDS) + " |")
+        for kind in KINDS:
             everything[kind] += errors[kind]
     lines.append(f"| **all** | {len(everything['gt'])} | "
-                 + " | ".join(f"**{statistics.fmean(everything[kind]):.2f}**" for kind in kinds) + " |")
+                 + " | ".join(f"**{statistics.fmean(everything[kind]):.2f}**" for kind in KINDS) + " |")
     d = np.array(costs["centre_distances"])
     lines += ["", f"fitted part centres of the predicted maps against the labelled parts ({len(d)} parts, px at the "
               f"policy's image size): mean {d.mean():.2f}, median {np.median(d):.2f}, within 3 px {np.mean(d < 3):.0%}, "

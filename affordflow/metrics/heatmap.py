@@ -55,16 +55,21 @@ def gmm_centres(heatmap: np.ndarray, n_components: int, seed: int = 0) -> np.nda
         return gmm.fit(points).means_
 
 
+def matched_distances(fitted: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(n,) pixel distances between fitted centres and `centres` (n, 2), matched one-to-one by
+    the Hungarian algorithm."""
+    cost = np.linalg.norm(fitted[:, None, :] - centres[None, :, :], axis=-1)
+    rows, cols = linear_sum_assignment(cost)
+    return cost[rows, cols]
+
+
 def centre_error(heatmap: np.ndarray, centres: np.ndarray) -> float:
     """Mean pixel distance between the GMM centres of `heatmap` and `centres` (n, 2),
     matched one-to-one by the Hungarian algorithm."""
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     if len(centres) == 0:
         raise ValueError("centre_error needs at least one ground-truth centre")
-    fitted = gmm_centres(heatmap, len(centres))
-    cost = np.linalg.norm(fitted[:, None, :] - centres[None, :, :], axis=-1)
-    rows, cols = linear_sum_assignment(cost)
-    return float(cost[rows, cols].mean())
+    return float(matched_distances(gmm_centres(heatmap, len(centres)), centres).mean())
 
 
 def heatmap_peaks(target: np.ndarray, threshold: float = 0.5) -> np.ndarray:
