@@ -332,6 +332,40 @@ def overlays(affordance: Path, policy: Path, datamodule, out_dir: Path, num_step
     return paths
 
 
+def markdown_report(results: list[dict], checks: dict, ratios: dict, args: argparse.Namespace) -> str:
+    """The table (one line per row, the spaces run), then the checks and ratios, as markdown."""
+    size, count = results[0].get("image_size"), args.demonstrations
+    columns = {  # key: header, for the spaces run (and the nearest-demonstration columns when asked)
+        "error_2d_px": f"2D error (px at {size})", "error_2d_px_224": "2D error (scaled to 224 px)",
+        "error_3d_cm": "3D error (cm)", "nearest_2d_px": f"2D, nearest of {count} demonstrations (px)",
+        "nearest_2d_px_224": "(at 224 px)", "nearest_3d_cm": f"3D, nearest of {count} (cm)"}
+    keys = [key for key in columns  # "<kind>_<space>_<unit>[_224]"
+            if key.split("_")[1] in args.spaces and (count or key.startswith("error_"))]
+    lines = ["| method | " + " | ".join(columns[key] for key in keys) + " |", "|" + "---|" * (len(keys) + 1)]
+
+    def cell(row: dict, key: str) -> str:  # the mean, and its spread over seeds where there are several
+        if key not in row:
+            return "-"
+        spread = row.get(f"{key.removesuffix('_224')}_std")
+        if spread is not None and key.endswith("_224"):
+            spread *= PAPER_IMAGE_SIZE / row["image_size"]
+        return f"{row[key]:.2f}" + (f" ± {spread:.2f}" if spread is not None else "")
+
+    for row in results:
+        lines.append(f"| {row['method']} | " + " | ".join(cell(row, key) for key in keys) + " |")
+    lines.append("")
+    for key, check in checks.items():
+        parts = [*(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
+                 *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]
+        if parts:  # none where the rows run have no claim or ratio between them
+            lines.append(f"{key}: " + "; ".join(parts))
+    if args.seeds > 1:
+        lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
+    if args.flow_steps is not None:
+        lines.append(f"(every flow row sampled with {args.flow_steps} Euler step{'s' if args.flow_steps > 1 else ''})")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     parser.add_argument("--affordance", type=Path, required=True, help="trained affordance checkpoint")
@@ -429,36 +463,7 @@ def main() -> None:
                                                              "demonstrations": args.demonstrations,
                                                              "heatmap_shift_px": args.heatmap_shift_px},
                                                             indent=1))
-    size, count = results[0].get("image_size"), args.demonstrations
-    columns = {  # key: header, for the spaces run (and the nearest-demonstration columns when asked)
-        "error_2d_px": f"2D error (px at {size})", "error_2d_px_224": "2D error (scaled to 224 px)",
-        "error_3d_cm": "3D error (cm)", "nearest_2d_px": f"2D, nearest of {count} demonstrations (px)",
-        "nearest_2d_px_224": "(at 224 px)", "nearest_3d_cm": f"3D, nearest of {count} (cm)"}
-    keys = [key for key in columns  # "<kind>_<space>_<unit>[_224]"
-            if key.split("_")[1] in args.spaces and (count or key.startswith("error_"))]
-    lines = ["| method | " + " | ".join(columns[key] for key in keys) + " |", "|" + "---|" * (len(keys) + 1)]
-
-    def cell(row: dict, key: str) -> str:  # the mean, and its spread over seeds where there are several
-        if key not in row:
-            return "-"
-        spread = row.get(f"{key.removesuffix('_224')}_std")
-        if spread is not None and key.endswith("_224"):
-            spread *= PAPER_IMAGE_SIZE / row["image_size"]
-        return f"{row[key]:.2f}" + (f" ± {spread:.2f}" if spread is not None else "")
-
-    for row in results:
-        lines.append(f"| {row['method']} | " + " | ".join(cell(row, key) for key in keys) + " |")
-    lines.append("")
-    for key, check in checks.items():
-        parts = [*(f"{name} = {value:.2f}" for name, value in ratios[key].items()),
-                 *(f"{name}: {'yes' if ok else 'NO'}" for name, ok in check.items())]
-        if parts:  # none where the rows run have no claim or ratio between them
-            lines.append(f"{key}: " + "; ".join(parts))
-    if args.seeds > 1:
-        lines.append(f"(mean ± standard deviation over seeds 0-{args.seeds - 1})")
-    if args.flow_steps is not None:
-        lines.append(f"(every flow row sampled with {args.flow_steps} Euler step{'s' if args.flow_steps > 1 else ''})")
-    text = "\n".join(lines) + "\n"
+    text = markdown_report(results, checks, ratios, args)
     (work_dir / "adl_pipeline.md").write_text(text)
     print(text)
     print(f"adl_pipeline: {(time.perf_counter() - start) / 60:.1f} min; results in {work_dir}")
