@@ -252,6 +252,15 @@ def demonstration_targets(datamodule, n_items: int, count: int) -> torch.Tensor:
     return torch.from_numpy(targets).reshape(len(items), count, w, datamodule.action_dim)
 
 
+def policy_overrides(model: str, heatmaps: str, args: argparse.Namespace, affordance: Path) -> list[str]:
+    """The fit options that make a row's policy, all but the seed's: written once, so the table's
+    rows and the overlays' policy are the same runs and a new option reaches both."""
+    # trained on predicted maps: its saved config validates on them too (one run per affordance model)
+    trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
+    return (prediction_overrides(model, args.prediction) + shift_overrides(model, heatmaps, args.heatmap_shift_px)
+            + trained_on + task_overrides(model, args.task_input))
+
+
 def seed_overrides(seed: int) -> list[str]:
     """Seed 0 is the shipped configs' own `seed_everything: 0` (no option, so its runs are the
     default table's); seed s > 0 trains the same row again with `--seed_everything=s`."""
@@ -422,16 +431,12 @@ def main() -> None:
         if key not in args.rows:
             continue
         label, steps = sampling(label, model, steps, key, args.flow_steps)
-        task = task_overrides(model, args.task_input)
-        label += " + task" if task else ""
+        label += " + task" if task_overrides(model, args.task_input) else ""
         row = {"method": label}
-        # trained on predicted maps: its saved config validates on them too (one run per affordance model)
-        trained_on = [f"--data.init_args.heatmap_source={affordance}"] if heatmaps == TRAINED_ON_PREDICTED else []
         for space in args.spaces:
             errors, datamodule = [], None
             for seed in range(args.seeds):
-                ckpt = train(model, space, work_dir, overrides + prediction_overrides(model, args.prediction)
-                             + shift_overrides(model, heatmaps, args.heatmap_shift_px) + trained_on + task
+                ckpt = train(model, space, work_dir, overrides + policy_overrides(model, heatmaps, args, affordance)
                              + seed_overrides(seed))
                 # the seeds differ in seed_everything only, not in the data: one validation set
                 # per row and space (its predicted maps, where used, are made once)
@@ -451,8 +456,7 @@ def main() -> None:
     checks, ratios = table_checks(by_key)
     figures = []
     if "2d" in args.spaces and "gt" in args.rows:
-        flow_2d = train("flow", "2d", work_dir, overrides + prediction_overrides("flow", args.prediction)
-                        + shift_overrides("flow", GT, args.heatmap_shift_px) + task_overrides("flow", args.task_input))
+        flow_2d = train("flow", "2d", work_dir, overrides + policy_overrides("flow", GT, args, affordance))
         figures = [str(p) for p in overlays(affordance, flow_2d, validation_data(flow_2d, None), args.figures,
                                             args.flow_steps)]
     work_dir.mkdir(parents=True, exist_ok=True)
