@@ -73,7 +73,7 @@ def main() -> None:
                                                                args.rounds)}
         policy.inference_precision = "fp32"
         rows["policy (flow, 1 step)"] = {"fp32": timed(lambda: policy.predict_chunk(obs), args.rounds)}
-        policy.inference_precision = "bf16"  # the policy's default ("auto") on CPUs with AMX
+        policy.inference_precision = "bf16"  # the policy's default ("auto") on CPUs with AMX or AVX-512 bf16
         rows["policy (flow, 1 step)"]["bf16"] = timed(lambda: policy.predict_chunk(obs), args.rounds)
         # numerics are compared on the pre-decoder tokens: with random weights the decoder's
         # heatmap is nearly constant, so a heatmap difference would say nothing

@@ -12,7 +12,7 @@ over rounds of the per-call median. "before" is fp32 with main's previous convol
 kernels (benchmarks/conv_before.py: torch's direct convolution below 512 input channels,
 F.unfold + matmul above), "fp32" fp32 eager as it runs now (unet1d.Conv1d: im2col +
 matmul), "int8" the int8 inference copy (affordflow/nn/int8.py; x86 CPUs), "bf16" the
-bf16 one (CPUs with AMX only: elsewhere its kernels are emulated); speedups are against
+bf16 one (CPUs with AMX or AVX-512 bf16 only: elsewhere its kernels are emulated); speedups are against
 "before". All paths draw the same noise, so `max |err|` (against "before") is the
 numerical difference alone, in normalized action units (actions span [-1, 1]).
 "split" is the bf16 path with the head/remainder split of the activations
@@ -29,7 +29,7 @@ import torch
 from conv_before import use_before_convs
 
 from affordflow.nn.int8 import cpu_has_int8_kernels
-from affordflow.nn.lowp import InferenceCopy, cpu_has_amx_bf16
+from affordflow.nn.lowp import InferenceCopy, cpu_has_bf16_kernels
 from affordflow.policies import Policy
 
 SHAPES = {"keypoint": [18], "agent_pos": [2]}
@@ -70,7 +70,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="calls per round and path")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
-          f"{torch.backends.cpu.get_cpu_capability()}, AMX bf16: {cpu_has_amx_bf16()}")
+          f"{torch.backends.cpu.get_cpu_capability()}, bf16 kernels (AMX or AVX-512 bf16): {cpu_has_bf16_kernels()}")
 
     flow = build("flow", args.ckpt)
     ddim = build("ddim", args.ckpt)
@@ -81,17 +81,17 @@ def main() -> None:
         old.inference_precision = "fp32"
     print(f"network parameters: {sum(p.numel() for p in flow.model['network'].parameters()):,}")
 
-    if cpu_has_amx_bf16():  # the first bf16 call builds the bf16 copy (cast once, reused until the weights change)
+    if cpu_has_bf16_kernels():  # the first bf16 call builds the bf16 copy (cast once, reused until the weights change)
         flow.inference_precision = "bf16"
         start = time.perf_counter()
         flow.predict_chunk(observation(flow, 1), num_steps=1)
         print(f"building the bf16 copy + first call: {1e3 * (time.perf_counter() - start):.0f} ms")
 
     paths = ("before", "fp32") + (("int8",) if cpu_has_int8_kernels() else ())
-    if cpu_has_amx_bf16():
+    if cpu_has_bf16_kernels():
         paths += ("bf16", "split")  # split: bf16 with the head/remainder split of the activations
     else:  # emulated bf16 kernels: many times slower, not worth timing
-        print("no AMX bf16 on this CPU: the bf16 paths are left out")
+        print("no bf16 kernels on this CPU (neither AMX nor AVX-512 bf16): the bf16 paths are left out")
     header = f"{'sampler':>8} {'steps':>5} {'batch':>5} | {'before ms':>9} | " + " | ".join(
         f"{path + ' ms':>{10 if path == 'split' else 8}} {'speedup':>7} {'max |err|':>9}" for path in paths[1:])
     print(header + "\n" + "-" * len(header))

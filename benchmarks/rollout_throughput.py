@@ -182,7 +182,7 @@ def bench_rollouts(policy, before_policy, args) -> None:
 
 def bench_policy(policy, before_policy, args) -> None:
     """predict_action ms against batch size and intra-op threads, main's previous kernels
-    (and bf16 where AMX makes it the default)."""
+    (and the bf16 or int8 copy where the CPU makes it the default)."""
     batches = [1, 2, 5, 10]
     threads = torch.get_num_threads()
     auto_is_copy = policy._inference_model() is not policy._eval_model()  # bf16 or int8 weights by default

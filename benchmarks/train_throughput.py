@@ -43,7 +43,7 @@ from torch.utils.data import DataLoader, Dataset
 from conv_before import use_before_convs, use_plain_convs
 
 from affordflow.fit import build_cli
-from affordflow.nn.lowp import cpu_has_amx_bf16
+from affordflow.nn.lowp import cpu_has_bf16_kernels
 from affordflow.nn.unet1d import ConditionalUnet1D
 from affordflow.policies import Policy
 
@@ -208,7 +208,7 @@ STEP_VARIANTS = {
     "plain": "the bare network with nn.Conv1d layers, fp32, torch's default (foreach) AdamW",
     "before": "Policy.compute_loss with main's previous convs (F.unfold matmul from 512 channels), fp32, fused AdamW",
     "affordflow": "Policy.compute_loss (convs as im2col + matmul), fp32, AdamW(fused=True)",
-    "affordflow bf16-mixed": "the same under --trainer.precision=bf16-mixed (bf16 autocast, AMX)",
+    "affordflow bf16-mixed": "the same under --trainer.precision=bf16-mixed (bf16 autocast; AMX or AVX-512 bf16)",
 }
 
 
@@ -283,10 +283,10 @@ def main() -> None:
     os.environ.setdefault("WANDB_MODE", "disabled")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
 
-    # bf16 autocast without AMX runs emulated bf16 kernels, many times slower: not worth timing
-    with_bf16 = cpu_has_amx_bf16()
+    # bf16 autocast without AMX or AVX-512 bf16 runs emulated bf16 kernels, many times slower: not worth timing
+    with_bf16 = cpu_has_bf16_kernels()
     if not with_bf16:
-        print("no AMX bf16 on this CPU: the bf16-mixed variants are left out")
+        print("no bf16 kernels on this CPU (neither AMX nor AVX-512 bf16): the bf16-mixed variants are left out")
     if args.only in (None, "fit"):
         results = {"before": [], "affordflow": []} | ({"affordflow bf16-mixed": []} if with_bf16 else {})
         with tempfile.TemporaryDirectory() as root:

@@ -98,7 +98,7 @@ def test_policy_int8_inference_matches_fp32_and_follows_weight_changes(monkeypat
 def test_auto_precision_picks_int8_for_batch_1_flow_with_large_layers_without_amx(monkeypatch):
     import affordflow.policies.policy as policy_module
 
-    monkeypatch.setattr(policy_module, "cpu_has_amx_bf16", lambda: False)
+    monkeypatch.setattr(policy_module, "cpu_has_bf16_kernels", lambda: False)
     monkeypatch.setattr(int8, "MIN_WEIGHTS", 16 * 32 * 3)
     large, ddim = policy("flow", [16, 32]), policy("ddim", [16, 32])
     small = policy("flow", [8, 8])  # no layer reaches MIN_WEIGHTS: nothing to gain

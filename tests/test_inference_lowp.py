@@ -84,12 +84,12 @@ def test_policy_bf16_inference_matches_fp32_and_is_not_saved():
         Policy(shapes={"state": [3]}, action_dim=2, inference_precision="int4")
 
 
-def test_auto_precision_is_bf16_only_for_flow_on_amx():
-    from affordflow.nn.lowp import cpu_has_amx_bf16
+def test_auto_precision_is_bf16_only_for_flow_with_bf16_kernels():
+    from affordflow.nn.lowp import cpu_has_bf16_kernels
 
     options = NETWORKS.get("unet1d").SMALL_OPTIONS
     flow = Policy(shapes={"state": [3]}, action_dim=2, horizon=8, n_action_steps=4, network_kwargs=options)
     ddim = Policy(shapes={"state": [3]}, action_dim=2, horizon=8, n_action_steps=4, network_kwargs=options,
                   sampler="ddim", sampler_kwargs={})
     assert ddim._inference_model() is ddim._eval_model()  # diffusion samplers amplify bf16 error
-    assert (flow._inference_model() is not flow._eval_model()) == cpu_has_amx_bf16()
+    assert (flow._inference_model() is not flow._eval_model()) == cpu_has_bf16_kernels()

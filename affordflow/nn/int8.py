@@ -1,8 +1,8 @@
 """int8-weight inference copies of networks, for small-batch inference on x86 CPUs without
-AMX bf16.
+bf16 matrix instructions (neither AMX nor AVX-512 bf16).
 
 A batch-1 forward of the paper-size ConditionalUnet1D reads all 254 MB of its fp32
-weights; where the CPU has no AMX (so the bf16 copy of affordflow/nn/lowp.py has no fast
+weights; where the CPU has no bf16 instructions (so the bf16 copy of affordflow/nn/lowp.py has no fast
 kernel), a quarter of the bytes does it: every large layer becomes one int8 matrix
 multiply (torch's fbgemm `quantized::linear_dynamic`) against weights quantized once per
 output channel (symmetric, int8), with the activations quantized per call (per tensor, 7

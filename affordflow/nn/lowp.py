@@ -40,13 +40,17 @@ DTYPE = torch.bfloat16
 
 
 @functools.cache
-def cpu_has_amx_bf16() -> bool:
-    """True on a CPU with AMX bf16 tiles (Linux: /proc/cpuinfo) and a oneDNN build with bf16."""
+def cpu_has_bf16_kernels() -> bool:
+    """True on a CPU with bf16 matrix instructions, AMX bf16 tiles or AVX-512 bf16 dot
+    products (Linux: /proc/cpuinfo), and a oneDNN build with bf16. Without either, oneDNN
+    emulates bf16 and the copy is many times slower than fp32. Measured with both: a Xeon
+    with AMX and an AMD EPYC with AVX-512 bf16 (docs/performance.md)."""
     try:
-        flags = Path("/proc/cpuinfo").read_text()
+        flags = set(Path("/proc/cpuinfo").read_text().split())
     except OSError:
         return False
-    return " amx_bf16" in flags and torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    return (bool(flags & {"amx_bf16", "avx512_bf16"}) and torch.backends.mkldnn.is_available()
+            and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 class Bf16Linear(nn.Module):

@@ -28,7 +28,7 @@ from torch import nn
 
 from affordflow.conventions import check_window, is_class_index, is_lowdim
 from affordflow.nn.int8 import cpu_has_int8_kernels, has_int8_layers, int8_inference_copy
-from affordflow.nn.lowp import InferenceCopy, cpu_has_amx_bf16
+from affordflow.nn.lowp import InferenceCopy, cpu_has_bf16_kernels
 from affordflow.registry import NETWORKS, OBS_ENCODERS, SAMPLERS
 
 from .ema import EMA
@@ -74,8 +74,8 @@ class Policy(L.LightningModule):
             (a bf16 copy of the weights, refreshed whenever they change; see
             affordflow/nn/lowp.py and docs/performance.md for speed and error), int8 (an
             int8 copy of the layers with 1M+ weights, likewise; affordflow/nn/int8.py), or
-            auto = for the flow and regression samplers on CPU, bf16 where the CPU has AMX
-            bf16, else int8 for a batch of 1 where the network has such layers and the CPU
+            auto = for the flow and regression samplers on CPU, bf16 where the CPU has bf16
+            matrix instructions (AMX or AVX-512 bf16), else int8 for a batch of 1 where the network has such layers and the CPU
             torch's x86 int8 kernels (where each was measured faster and within
             tolerance), fp32 elsewhere. Training and validation always run the fp32 weights.
     """
@@ -181,7 +181,7 @@ class Policy(L.LightningModule):
         if precision == "auto":
             precision = "fp32"
             if self.device.type == "cpu" and self.hparams.sampler in LOWP_AUTO_SAMPLERS:
-                if cpu_has_amx_bf16():
+                if cpu_has_bf16_kernels():
                     precision = "bf16"
                 elif batch == 1 and cpu_has_int8_kernels() and self._has_int8_layers(model):
                     precision = "int8"
