@@ -8,9 +8,11 @@ channels at 16 / 8 / 4 steps, the paper-size one 256 / 512 / 1024 and 2048 input
 way up). "direct" is F.conv1d (oneDNN, or torch's fallback kernel for small inputs);
 "F.unfold" is im2col through F.unfold on the input viewed as an image (what
 unet1d.Conv1d ran for 512+ input channels before); "strided" is
-`affordflow.nn.im2col` (F.pad + Tensor.unfold + one copy), what unet1d.Conv1d runs now.
-Inference: no grad, batch 1 and 10; training: forward + backward, batch 64 and 128.
-Microseconds per call, medians over rounds; "x" is direct / that column.
+`affordflow.nn.im2col` (F.pad + Tensor.unfold + one copy), the matrix multiply of
+unet1d.Conv1d now. Inference: no grad, batch 1 and 10; training: forward + backward, batch
+64 and 128. Microseconds per call, medians over rounds; "x" is direct / that column.
+"picks" is the kernel unet1d.Conv1d measured faster for the shape on this machine
+(affordflow/nn/conv_kernel.py: a few calls, once per shape), to compare with the medians.
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ import time
 import torch
 import torch.nn.functional as F
 
+from affordflow.nn import conv_kernel
 from affordflow.nn.im2col import im2col
+from affordflow.nn.unet1d import Conv1d
 
 KERNEL, PADDING = 5, 2
 SHAPES = [(64, 16), (128, 8), (256, 4), (256, 8), (256, 16), (512, 4), (512, 8), (1024, 4), (1024, 8), (1024, 16)]
@@ -82,7 +86,12 @@ def bench(mode: str, channels: int, length: int, batch: int, rounds: int) -> dic
     for _ in range(rounds):  # variants alternate within each round
         for name, call in calls_of.items():
             runs[name].append(time_call(call, calls))
-    return {name: statistics.median(times) for name, times in runs.items()}
+    medians = {name: statistics.median(times) for name, times in runs.items()}
+    conv = Conv1d(channels, channels, KERNEL, padding=PADDING)
+    conv.weight.requires_grad_(train)
+    with torch.enable_grad() if train else torch.no_grad():
+        medians["picks"] = "matmul" if conv_kernel.use_matmul(conv, x, conv._direct_kernel, conv._matmul_kernel) else "direct"
+    return medians
 
 
 def main() -> None:
@@ -93,7 +102,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.rounds} rounds, us per call")
-    print(f"{'mode':>5} | {'C':>5} | {'T':>3} | {'batch':>5} | {'direct':>9} | {'F.unfold':>9} | {'x':>5} | {'strided':>9} | {'x':>5}")
+    print(f"{'mode':>5} | {'C':>5} | {'T':>3} | {'batch':>5} | {'direct':>9} | {'F.unfold':>9} | {'x':>5} | {'strided':>9} | {'x':>5} | picks")
     for mode, batches in (("infer", (1, 10)), ("train", (64, 128))):
         if args.only not in (None, mode):
             continue
@@ -101,7 +110,7 @@ def main() -> None:
             for batch in batches:
                 us = bench(mode, channels, length, batch, args.rounds)
                 print(f"{mode:>5} | {channels:>5} | {length:>3} | {batch:>5} | {us['direct']:9.1f} | {us['F.unfold']:9.1f} | "
-                      f"{us['direct'] / us['F.unfold']:5.2f} | {us['strided']:9.1f} | {us['direct'] / us['strided']:5.2f}",
+                      f"{us['direct'] / us['F.unfold']:5.2f} | {us['strided']:9.1f} | {us['direct'] / us['strided']:5.2f} | {us['picks']}",
                       flush=True)
 
 

@@ -207,7 +207,7 @@ def make_step(variant: str, batch: int):
 STEP_VARIANTS = {
     "plain": "the bare network with nn.Conv1d layers, fp32, torch's default (foreach) AdamW",
     "before": "Policy.compute_loss with main's previous convs (F.unfold matmul from 512 channels), fp32, fused AdamW",
-    "affordflow": "Policy.compute_loss (convs as im2col + matmul), fp32, AdamW(fused=True)",
+    "affordflow": "Policy.compute_loss (each conv: the kernel measured faster), fp32, AdamW(fused=True)",
     "affordflow bf16-mixed": "the same under --trainer.precision=bf16-mixed (bf16 autocast; AMX or AVX-512 bf16)",
 }
 

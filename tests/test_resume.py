@@ -52,9 +52,13 @@ def fit_command(root: Path, extra=()) -> list[str]:
 
 
 def environment(pusht_zarr) -> dict:
-    # the worktree first, so subprocesses import this copy; tests/ for PauseAt
+    # the worktree first, so subprocesses import this copy; tests/ for PauseAt. The
+    # uninterrupted run is a process of its own: it would measure its own convolution
+    # kernels (affordflow/nn/conv_kernel.py), which round differently, so the kernel is
+    # fixed here; a resumed run takes its own run's measured kernels over (test below)
     return {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")]),
-            "AFFORDFLOW_PUSHT_ZARR": str(pusht_zarr), "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
+            "AFFORDFLOW_PUSHT_ZARR": str(pusht_zarr), "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1",
+            "AFFORDFLOW_CONV1D": "direct"}
 
 
 def losses(version_dir: Path) -> dict[int, float]:
@@ -103,3 +107,35 @@ def test_killed_run_resumes_exactly(tmp_path, pusht_zarr):
             assert got[step] == expected[step], (
                 f"resumed from step {resume_step}: loss at step {step} is {got[step]}, uninterrupted {expected[step]}"
             )
+
+
+def test_a_resumed_fit_takes_the_measured_kernels_over(monkeypatch):
+    """The measured Conv1d kernel choices travel in the checkpoint and only a resumed fit
+    (not an inference load) takes them over."""
+    from types import SimpleNamespace
+
+    from affordflow.nn import conv_kernel
+    from affordflow.policies import Policy
+
+    policy = Policy(shapes={"state": [3]}, action_dim=2, horizon=8, n_action_steps=4,
+                    network_kwargs={"down_dims": [16, 32], "time_embed_dim": 16})
+    monkeypatch.delenv(conv_kernel.ENV, raising=False)
+    conv_kernel.clear()
+    try:
+        monkeypatch.setattr(conv_kernel, "_fastest", lambda fn: 0.0)  # ties: torch's convolution
+        policy.compute_loss({"obs": {"state": torch.randn(4, 2, 3)}, "action": torch.randn(4, 8, 2)}, policy.model)
+        checkpoint = {}
+        policy.on_save_checkpoint(checkpoint)
+        saved = checkpoint["conv1d_kernels"]
+        assert saved and all(choice is False for *_, choice in saved)
+        flipped = [(*key, True) for *key, _ in saved]
+        checkpoint["conv1d_kernels"] = flipped
+        for fn, expected in (("predict", saved), ("fit", flipped)):
+            conv_kernel.clear()
+            conv_kernel.load_state(saved)
+            policy._trainer = SimpleNamespace(state=SimpleNamespace(fn=fn))
+            policy.on_load_checkpoint(checkpoint)
+            assert sorted(conv_kernel.state()) == sorted(expected)
+    finally:
+        policy._trainer = None
+        conv_kernel.clear()

@@ -19,25 +19,24 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from affordflow.nn import conv_kernel
 from affordflow.nn.embeddings import TimestepEmbedding, broadcast_timestep
 from affordflow.nn.im2col import im2col
 from affordflow.registry import NETWORKS
 
 
 class Conv1d(nn.Conv1d):
-    """nn.Conv1d (same parameters and state_dict) that on CPU runs as im2col + one matrix
-    multiply, except on long sequences where torch's direct kernel is faster.
+    """nn.Conv1d (same parameters and state_dict) that on CPU runs either torch's direct
+    convolution or im2col + one matrix multiply, whichever was measured faster for the
+    input's shape on this machine (affordflow/nn/conv_kernel.py).
 
-    torch's direct CPU convolution is slow for the short, wide inputs of an action U-Net.
-    Measured on a 2-core AMD EPYC (AVX2, 2 threads; `benchmarks/conv_kernels.py`, table in
-    docs/performance.md), im2col + matmul against the direct kernel, kernel 5: 1.05-3.0x
-    forward + backward at batch 64-128 from 128 channels (the gain grows with the width and
-    as the sequence shortens); inference 1.1-1.5x at batch 10, 1.4-2.4x at batch 1 up to 8
-    steps. The direct kernel stays where it won, all at 16 or more steps:
-    batch 1 (0.55-0.67x as a matmul), 64 channels or fewer (0.79-0.92x in training), and
-    1x1 layers (0.82-0.98x). The matrix multiply is also what bf16 autocast runs on AMX,
-    where oneDNN's direct bf16 convolution gains little. Other devices use their own
-    convolution.
+    torch's direct CPU convolution is slow for the short, wide inputs of an action U-Net
+    on some CPUs and fast on others: on a 2-core AMD EPYC with AVX2 the matrix multiply
+    was 1.05-3.0x faster in training from 128 channels and 1.4-2.4x at batch 1 up to 8
+    steps; on a 2-core AMD EPYC with AVX-512 the direct kernel won every training shape
+    (benchmarks/conv_kernels.py, docs/performance.md). The matrix multiply is also what
+    bf16 autocast runs on AMX, where oneDNN's direct bf16 convolution gains little.
+    Grouped, dilated and non-zero-padded layers and other devices use torch's convolution.
     """
 
     def _direct(self, x: torch.Tensor) -> bool:
@@ -45,15 +44,20 @@ class Conv1d(nn.Conv1d):
             return True
         if self.padding_mode != "zeros" or isinstance(self.padding, str):
             return True
-        batch, _, length = x.shape
-        return length >= 16 and (batch == 1 or self.in_channels <= 64 or self.kernel_size == (1,))
+        return not conv_kernel.use_matmul(self, x, self._direct_kernel, self._matmul_kernel)
+
+    def _direct_kernel(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        return F.conv1d(x, weight, bias, self.stride, self.padding)
+
+    def _matmul_kernel(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        (kernel,), (stride,), (padding,) = self.kernel_size, self.stride, self.padding
+        y = F.linear(im2col(x, kernel, stride, padding), weight.reshape(self.out_channels, -1), bias)
+        return y.view(x.shape[0], -1, self.out_channels).transpose(1, 2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self._direct(x):
             return super().forward(x)
-        (kernel,), (stride,), (padding,) = self.kernel_size, self.stride, self.padding
-        y = F.linear(im2col(x, kernel, stride, padding), self.weight.reshape(self.out_channels, -1), self.bias)
-        return y.view(x.shape[0], -1, self.out_channels).transpose(1, 2)
+        return self._matmul_kernel(x, self.weight, self.bias)
 
 
 class Conv1dBlock(nn.Module):

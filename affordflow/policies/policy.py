@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from affordflow.conventions import check_window, is_class_index, is_lowdim
+from affordflow.nn import conv_kernel
 from affordflow.nn.int8 import cpu_has_int8_kernels, has_int8_layers, int8_inference_copy
 from affordflow.nn.lowp import InferenceCopy, cpu_has_bf16_kernels
 from affordflow.registry import NETWORKS, OBS_ENCODERS, SAMPLERS
@@ -246,6 +247,8 @@ class Policy(L.LightningModule):
             "numpy": (kind, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(gauss)),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
         }
+        # the measured CPU convolution kernels: a resumed run computes with the same ones
+        checkpoint["conv1d_kernels"] = conv_kernel.state()
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # only a resumed fit takes the RNG states over; loading a checkpoint for inference
@@ -260,6 +263,7 @@ class Policy(L.LightningModule):
         random.setstate(states["python"])
         if states["cuda"] and torch.cuda.is_available() and len(states["cuda"]) == torch.cuda.device_count():
             torch.cuda.set_rng_state_all(states["cuda"])
+        conv_kernel.load_state(checkpoint.get("conv1d_kernels", []))
 
     def on_validation_epoch_start(self) -> None:
         # Validation draws its noise from a fixed seed and then hands the training RNG back
