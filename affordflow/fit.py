@@ -39,6 +39,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from affordflow.checkpoints import read_checkpoint
 from affordflow.errors import UserError, run_cli
+from affordflow.nn import conv_kernel
 
 # optimizer steps between checkpoints (last.ckpt is overwritten each time, and written at the end)
 CHECKPOINT_EVERY_N_TRAIN_STEPS = 500
@@ -165,6 +166,7 @@ class AffordflowCLI(LightningCLI):
 
 def build_cli(args: list[str] | None = None) -> AffordflowCLI:
     """Parse `args` (default: sys.argv) and instantiate model, data and trainer."""
+    conv_kernel.setting()  # a bad AFFORDFLOW_CONV1D fails here, before anything is written
     _wandb_mode_default()
     argv = list(sys.argv[1:] if args is None else args)
     name = _config_name(argv)

@@ -69,6 +69,12 @@ def test_unknown_sampler_option_lists_accepted_ones(capsys):
     assert "num_step" in one_line_error(["--model.init_args.sampler_kwargs={num_step: 4}"], capsys)
 
 
+def test_unknown_conv_kernel_setting_fails_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("AFFORDFLOW_CONV1D", "fast")
+    assert "use one of measure, direct, matmul" in one_line_error(QUIET, capsys)
+    assert not (tmp_path / "outputs").exists()
+
+
 def test_missing_dataset_says_where_to_get_it(tmp_path, capsys):
     # the policy is built from the data's shapes, so a missing dataset stops the CLI at once
     with pytest.raises(Exception, match="pusht.zip"):

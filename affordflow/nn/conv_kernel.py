@@ -31,8 +31,8 @@ import torch
 ENV = "AFFORDFLOW_CONV1D"
 SETTINGS = ("measure", "direct", "matmul")
 
-#: calls per kernel in a measurement: the first one warms (oneDNN builds its primitive),
-#: the fastest of the others counts
+#: calls per kernel in a measurement; the fastest counts (the first also warms up: oneDNN
+#: builds its primitive then)
 CALLS = 3
 
 #: key -> True where the matrix multiply was faster
