@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from adl_pipeline import validation_data  # noqa: E402  (the benchmark's own split and loader)
+from adl_scoring import validation_data  # noqa: E402  (adl_pipeline's own split and loader)
 
 GROSS_MISS_PX = 10.0  # a fitted centre this far from its matched labelled part: the wrong place
 KINDS = ("gt", "predicted", "rerendered")  # the three kinds of map, in the table's order
