@@ -29,7 +29,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from adl_pipeline import DELTAS, data_overrides, error_columns, train, trajectory_errors, validation_data  # noqa: E402
+from adl_pipeline import DELTAS, data_overrides, train  # noqa: E402
+from adl_scoring import error_columns, trajectory_errors, validation_data  # noqa: E402
 
 TABLE_DELTAS = {**DELTAS, "flow_transformer": ["configs/adl/flow_transformer.yaml"]}
 STEPS = (1, 4, 8, 16)

@@ -30,7 +30,7 @@ import torch
 from affordflow.callbacks.observation_use import feature_spread
 from affordflow.metrics.trajectory import trajectory_error
 
-from adl_pipeline import validation_data  # benchmarks/ is on sys.path when this file runs
+from adl_scoring import validation_data  # benchmarks/ is on sys.path when this file runs
 
 
 def chunk_error(prediction: torch.Tensor, target: torch.Tensor, space: str | None) -> float:
