@@ -97,6 +97,15 @@ def test_the_environment_fixes_the_kernel(monkeypatch, fresh_choices, setting, e
     assert bool(direct) == expect_direct
 
 
+def test_deterministic_algorithms_measure_nothing(monkeypatch, fresh_choices):
+    monkeypatch.delenv(conv_kernel.ENV, raising=False)
+    monkeypatch.setattr(conv_kernel, "_fastest", lambda fn: pytest.fail("deterministic runs measure nothing"))
+    monkeypatch.setattr(torch, "are_deterministic_algorithms_enabled", lambda: True)
+    direct = spy_direct(monkeypatch)
+    Conv1d(8, 4, 5, padding=2)(torch.randn(2, 8, 8))
+    assert direct == [(8, 2, 8)] and conv_kernel.state() == []
+
+
 def test_an_unknown_setting_says_what_is_allowed(monkeypatch):
     monkeypatch.setenv(conv_kernel.ENV, "fast")
     with pytest.raises(ValueError, match="AFFORDFLOW_CONV1D='fast'.*measure, direct, matmul"):

@@ -17,7 +17,10 @@ resumed fit takes them over, so a resumed run computes with the same kernels (th
 round differently) and logs the same losses bit for bit.
 
 `AFFORDFLOW_CONV1D` fixes the choice instead: `direct` or `matmul` for every layer
-(reproducible across machines), `measure` (the default).
+(reproducible across machines), `measure` (the default). Under deterministic algorithms
+(`torch.use_deterministic_algorithms(True)`, which `Trainer(deterministic=True)` sets)
+nothing is measured and every layer runs torch's direct kernel, so two runs of the same
+seed compute the same, as Lightning turns `cudnn.benchmark` off there.
 """
 
 from __future__ import annotations
@@ -71,6 +74,8 @@ def use_matmul(conv: torch.nn.Conv1d, x: torch.Tensor, direct: Callable, matmul:
     chosen = setting()
     if chosen != "measure":
         return chosen == "matmul"
+    if torch.are_deterministic_algorithms_enabled():  # a measured choice may differ between runs
+        return False
     training = torch.is_grad_enabled() and (x.requires_grad or conv.weight.requires_grad)
     key = _key(conv, x, training)
     if key in _choices:
