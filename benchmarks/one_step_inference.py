@@ -10,10 +10,10 @@ row times `Policy.predict_chunk` (normalization, sampling loop, unnormalization)
 sampler and step count, the paths interleaved in each round; the table shows the median
 over rounds of the per-call median. "before" is fp32 with main's previous convolution
 kernels (benchmarks/conv_before.py: torch's direct convolution below 512 input channels,
-F.unfold + matmul above), "fp32" fp32 eager as it runs now (unet1d.Conv1d: per shape, the kernel
-measured faster), "int8" the int8 inference copy (affordflow/nn/int8.py; x86 CPUs), "bf16" the
-bf16 one (CPUs with AMX or AVX-512 bf16 only: elsewhere its kernels are emulated); speedups are against
-"before". All paths draw the same noise, so `max |err|` (against "before") is the
+F.unfold + matmul above), "fp32" fp32 eager as it runs now (unet1d.Conv1d: per shape,
+the kernel measured faster), "int8" the int8 inference copy (affordflow/nn/int8.py; x86
+CPUs), "bf16" the bf16 one (CPUs with AMX or AVX-512 bf16 only: elsewhere its kernels are
+emulated); speedups are against "before". All paths draw the same noise, so `max |err|` (against "before") is the
 numerical difference alone, in normalized action units (actions span [-1, 1]).
 "split" is the bf16 path with the head/remainder split of the activations
 (affordflow/nn/lowp.py, off by default): more operations, less activation rounding.

@@ -2,8 +2,8 @@
 bf16 matrix instructions (neither AMX nor AVX-512 bf16).
 
 A batch-1 forward of the paper-size ConditionalUnet1D reads all 254 MB of its fp32
-weights; where the CPU has no bf16 instructions (so the bf16 copy of affordflow/nn/lowp.py has no fast
-kernel), a quarter of the bytes does it: every large layer becomes one int8 matrix
+weights; where the CPU has no bf16 instructions (so the bf16 copy of affordflow/nn/lowp.py
+has no fast kernel), a quarter of the bytes does it: every large layer becomes one int8 matrix
 multiply (torch's fbgemm `quantized::linear_dynamic`) against weights quantized once per
 output channel (symmetric, int8), with the activations quantized per call (per tensor, 7
 bits: `reduce_range`, which fbgemm's AVX2 kernels need against overflow). Layers with
