@@ -1,0 +1,142 @@
+"""How close the Push-T CPU training step is to what this CPU can do: FLOPs per step, the
+rate the convolutions reach against this machine's own matrix-multiply peak, and where
+the rest of the step goes, in fp32 and under bf16 autocast.
+
+    python benchmarks/train_roofline.py [--rounds 3] [--batch 128]
+
+The step is that of `configs/pusht/lowdim.yaml` + `configs/pusht/lowdim_cpu.yaml` (the
+4.6M-parameter ConditionalUnet1D 64/128/256, batch 128): flow-matching loss, backward,
+gradient clipping at 1.0, fused AdamW, with the convolution kernels as `unet1d.Conv1d`
+measures them. FLOPs are torch's FLOP counter over one forward + backward (matrix
+multiplies and convolutions; the elementwise work is not counted). "peak" is a 2048 x 2048
+matrix multiply in the same dtype and thread count. The op shares come from torch's
+profiler over `--rounds` x 5 steps (self CPU time; its overhead makes the profiled step
+slower than the timed one, so shares, not times, are what to read).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from contextlib import nullcontext
+
+import torch
+from torch.profiler import ProfilerActivity, profile
+from torch.utils.flop_counter import FlopCounterMode
+
+from affordflow.nn.lowp import cpu_has_bf16_kernels
+from affordflow.policies import Policy
+
+SHAPES = {"keypoint": [18], "agent_pos": [2]}
+CPU_UNET = {"down_dims": [64, 128, 256], "kernel_size": 5, "n_groups": 8}
+# profiler op names -> the parts of the step they belong to
+PARTS = {
+    "convolution forward": ("aten::mkldnn_convolution", "aten::slow_conv_transpose1d"),
+    "convolution backward": ("aten::convolution_backward",),
+    "Mish": ("aten::mish", "aten::mish_backward"),
+    "GroupNorm": ("aten::native_group_norm", "aten::native_group_norm_backward"),
+    "matrix multiplies": ("aten::mm", "aten::addmm", "aten::bmm"),
+    "optimizer + clipping": ("aten::_fused_adamw_", "aten::linalg_vector_norm", "aten::_foreach_mul_",
+                             "aten::_foreach_norm"),
+}
+
+
+def make_step(batch: int, bf16: bool):
+    torch.manual_seed(0)
+    policy = Policy(shapes=SHAPES, action_dim=2, network_kwargs=CPU_UNET, use_ema=False)
+    policy.normalizer.fit({"keypoint": torch.randn(100, 18), "agent_pos": torch.randn(100, 2),
+                           "action": torch.randn(100, 2)})
+    generator = torch.Generator().manual_seed(0)
+    data = {"obs": {key: torch.randn(batch, 2, *shape, generator=generator) for key, shape in SHAPES.items()},
+            "action": torch.randn(batch, 16, 2, generator=generator)}
+    params = list(policy.model.parameters())
+    optimizer = torch.optim.AdamW(params, lr=1e-4, fused=True)
+
+    def loss():
+        with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext():
+            return policy.compute_loss(data, policy.model)
+
+    def step():
+        value = loss()
+        optimizer.zero_grad(set_to_none=True)
+        value.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        optimizer.step()
+
+    return loss, step
+
+
+def flops_per_step(loss) -> dict[str, float]:
+    with FlopCounterMode(display=False) as counter:
+        loss().backward()
+    counts = {str(op).removeprefix("aten."): n for op, n in counter.get_flop_counts()["Global"].items()}
+    return {"total": counter.get_total_flops(),
+            "convolution": counts.get("convolution", 0) + counts.get("convolution_backward", 0)}
+
+
+def matmul_peak(dtype: torch.dtype, size: int = 2048, calls: int = 10) -> float:
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    for _ in range(3):
+        a @ b
+    start = time.perf_counter()
+    for _ in range(calls):
+        a @ b
+    return 2 * size**3 * calls / (time.perf_counter() - start)
+
+
+def seconds_per_step(step, rounds: int, repeats: int = 10) -> float:
+    medians = []
+    for _ in range(rounds):
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            step()
+            times.append(time.perf_counter() - start)
+        medians.append(statistics.median(times))
+    return statistics.median(medians)
+
+
+def shares(step, steps: int) -> dict[str, float]:
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            step()
+    self_us = {event.key: event.self_cpu_time_total for event in prof.key_averages()}
+    total = sum(self_us.values())
+    parts = {part: sum(self_us.get(op, 0) for op in ops) / total for part, ops in PARTS.items()}
+    return parts | {"the rest": 1 - sum(parts.values())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--batch", type=int, default=128)
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
+          f"{torch.backends.cpu.get_cpu_capability()}, bf16 kernels: {cpu_has_bf16_kernels()}")
+    modes = ["fp32"] + (["bf16 autocast"] if cpu_has_bf16_kernels() else [])
+    rows = {}
+    for mode in modes:
+        bf16 = mode != "fp32"
+        loss, step = make_step(args.batch, bf16)
+        for _ in range(5):  # measures the convolution kernels (before counting: those calls are not the step's)
+            step()
+        flops = flops_per_step(loss)
+        seconds = seconds_per_step(step, args.rounds)
+        part = shares(step, 5 * args.rounds)
+        conv_seconds = seconds * (part["convolution forward"] + part["convolution backward"])
+        rows[mode] = {"ms": 1e3 * seconds, "step GFLOP/s": flops["total"] / seconds / 1e9,
+                      "conv GFLOP/s": flops["convolution"] / conv_seconds / 1e9,
+                      "peak GFLOP/s": matmul_peak(torch.bfloat16 if bf16 else torch.float32) / 1e9,
+                      "GFLOP": flops["total"] / 1e9, **part}
+    print(f"\none training step, 4.6M Push-T U-Net, batch {args.batch}, median of {args.rounds} rounds of 10 steps")
+    print(f"{'':>22} | " + " | ".join(f"{mode:>13}" for mode in modes))
+    for key in ["GFLOP", "ms", "step GFLOP/s", "conv GFLOP/s", "peak GFLOP/s"]:
+        print(f"{key:>22} | " + " | ".join(f"{rows[mode][key]:13.1f}" for mode in modes))
+    print("share of the step (profiler, self CPU time):")
+    for key in [*PARTS, "the rest"]:
+        print(f"{key:>22} | " + " | ".join(f"{100 * rows[mode][key]:12.1f}%" for mode in modes))
+
+
+if __name__ == "__main__":
+    main()
