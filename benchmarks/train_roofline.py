@@ -25,6 +25,8 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 from torch.utils.flop_counter import FlopCounterMode
 
+from train_throughput import training_step
+
 from affordflow.nn.lowp import cpu_has_bf16_kernels
 from affordflow.policies import Policy
 
@@ -57,14 +59,7 @@ def make_step(batch: int, bf16: bool):
         with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext():
             return policy.compute_loss(data, policy.model)
 
-    def step():
-        value = loss()
-        optimizer.zero_grad(set_to_none=True)
-        value.backward()
-        torch.nn.utils.clip_grad_norm_(params, 1.0)
-        optimizer.step()
-
-    return loss, step
+    return loss, training_step(loss, optimizer, params)
 
 
 def flops_per_step(loss) -> dict[str, float]:

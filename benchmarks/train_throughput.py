@@ -194,6 +194,11 @@ def make_step(variant: str, batch: int):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
                 return policy.compute_loss({"obs": obs, "action": action}, policy.model)
 
+    return training_step(loss_fn, optimizer, params)
+
+
+def training_step(loss_fn, optimizer, params):
+    """One optimizer step as the fit runs it: loss, backward, gradient clipping at 1.0, step."""
     def step():
         loss = loss_fn()
         optimizer.zero_grad(set_to_none=True)
