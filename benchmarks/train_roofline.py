@@ -1,6 +1,7 @@
 """How close the Push-T CPU training step is to what this CPU can do: FLOPs per step, the
-rate the convolutions reach against this machine's own matrix-multiply peak, and where
-the rest of the step goes, in fp32 and under bf16 autocast.
+rate the convolutions reach against the fastest matrix product torch's libraries (MKL,
+oneDNN) compute on this machine, and where the rest of the step goes, in fp32 and under
+bf16 autocast.
 
     python benchmarks/train_roofline.py [--rounds 3] [--batch 128]
 
@@ -8,8 +9,12 @@ The step is that of `configs/pusht/lowdim.yaml` + `configs/pusht/lowdim_cpu.yaml
 4.6M-parameter ConditionalUnet1D 64/128/256, batch 128): flow-matching loss, backward,
 gradient clipping at 1.0, fused AdamW, with the convolution kernels as `unet1d.Conv1d`
 measures them. FLOPs are torch's FLOP counter over one forward + backward (matrix
-multiplies and convolutions; the elementwise work is not counted). "peak" is a 2048 x 2048
-matrix multiply in the same dtype and thread count. The op shares come from torch's
+multiplies and convolutions; the elementwise work is not counted). The peak is a 2048 x 2048
+x 2048 product in the same dtype and thread count, run two ways: `torch.mm` (the BLAS torch
+was built with, MKL in the PyPI wheels) and a 1x1 convolution, which oneDNN computes. The
+two libraries need not agree: on a 2-core AMD EPYC with AVX-512, MKL's fp32 product ran at
+about half of oneDNN's, so `torch.mm` alone understates what the cores can do; the
+convolutions' rate is read against the higher of the two. The op shares come from torch's
 profiler over `--rounds` x 5 steps (self CPU time; its overhead makes the profiled step
 slower than the timed one, so shares, not times, are what to read).
 """
@@ -70,14 +75,31 @@ def flops_per_step(loss) -> dict[str, float]:
             "convolution": counts.get("convolution", 0) + counts.get("convolution_backward", 0)}
 
 
-def matmul_peak(dtype: torch.dtype, size: int = 2048, calls: int = 10) -> float:
-    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
-    for _ in range(3):
-        a @ b
-    start = time.perf_counter()
+def _rate(product, flops: float, calls: int) -> float:
+    """FLOP/s of the median call (this machine's noise is 10-20% from call to call)."""
+    for _ in range(3):  # warm-up (oneDNN builds its primitive on the first call)
+        product()
+    times = []
     for _ in range(calls):
-        a @ b
-    return 2 * size**3 * calls / (time.perf_counter() - start)
+        start = time.perf_counter()
+        product()
+        times.append(time.perf_counter() - start)
+    return flops / statistics.median(times)
+
+
+def product_as_convolution(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(input, weight) of the 1x1 convolution whose output, (1, N, M), is (a @ b).T for
+    a: (M, K), b: (K, N): the K columns of a are the input channels of M time steps."""
+    return a.t().contiguous()[None], b.t().contiguous()[..., None]
+
+
+def peaks(dtype: torch.dtype, size: int = 2048, calls: int = 15) -> dict[str, float]:
+    """FLOP/s of one size^3 product: by `torch.mm` (BLAS) and as a 1x1 convolution (oneDNN)."""
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    rows, weight = product_as_convolution(a, b)
+    flops = 2 * size**3
+    return {"torch.mm": _rate(lambda: a @ b, flops, calls),
+            "1x1 convolution": _rate(lambda: torch.nn.functional.conv1d(rows, weight), flops, calls)}
 
 
 def seconds_per_step(step, rounds: int, repeats: int = 10) -> float:
@@ -120,13 +142,18 @@ def main() -> None:
         seconds = seconds_per_step(step, args.rounds)
         part = shares(step, 5 * args.rounds)
         conv_seconds = seconds * (part["convolution forward"] + part["convolution backward"])
+        peak = peaks(torch.bfloat16 if bf16 else torch.float32)
+        conv_rate = flops["convolution"] / conv_seconds
         rows[mode] = {"ms": 1e3 * seconds, "step GFLOP/s": flops["total"] / seconds / 1e9,
-                      "conv GFLOP/s": flops["convolution"] / conv_seconds / 1e9,
-                      "peak GFLOP/s": matmul_peak(torch.bfloat16 if bf16 else torch.float32) / 1e9,
+                      "conv GFLOP/s": conv_rate / 1e9,
+                      "peak GFLOP/s, torch.mm": peak["torch.mm"] / 1e9,
+                      "peak GFLOP/s, 1x1 conv": peak["1x1 convolution"] / 1e9,
+                      "conv % of the peak": 100 * conv_rate / max(peak.values()),
                       "GFLOP": flops["total"] / 1e9, **part}
     print(f"\none training step, 4.6M Push-T U-Net, batch {args.batch}, median of {args.rounds} rounds of 10 steps")
     print(f"{'':>22} | " + " | ".join(f"{mode:>13}" for mode in modes))
-    for key in ["GFLOP", "ms", "step GFLOP/s", "conv GFLOP/s", "peak GFLOP/s"]:
+    for key in ["GFLOP", "ms", "step GFLOP/s", "conv GFLOP/s", "peak GFLOP/s, torch.mm", "peak GFLOP/s, 1x1 conv",
+                "conv % of the peak"]:
         print(f"{key:>22} | " + " | ".join(f"{rows[mode][key]:13.1f}" for mode in modes))
     print("share of the step (profiler, self CPU time):")
     for key in [*PARTS, "the rest"]:

@@ -1,7 +1,9 @@
 """benchmarks/train_roofline.py counts the step's own FLOPs, not those of the kernel
-measurements that the first steps make, and its op shares add up."""
+measurements that the first steps make, its op shares add up, and its oneDNN peak times
+the same product as its torch.mm peak."""
 
 import pytest
+import torch
 
 from affordflow.nn import conv_kernel
 
@@ -31,3 +33,11 @@ def test_shares_add_up(roofline, monkeypatch):
     assert set(parts) == {*roofline.PARTS, "the rest"}
     assert sum(parts.values()) == pytest.approx(1.0)
     assert parts["convolution forward"] > 0 and parts["convolution backward"] > 0
+
+
+def test_both_peaks_time_the_same_product(roofline):
+    a, b = torch.randn(6, 5, dtype=torch.float64), torch.randn(5, 3, dtype=torch.float64)
+    rows, weight = roofline.product_as_convolution(a, b)
+    torch.testing.assert_close(torch.nn.functional.conv1d(rows, weight)[0].t(), a @ b)
+    rates = roofline.peaks(torch.float32, size=32, calls=1)
+    assert set(rates) == {"torch.mm", "1x1 convolution"} and min(rates.values()) > 0
