@@ -39,9 +39,9 @@ def unfold_matmul(x, weight, bias):
     return y.view(batch, length, -1).transpose(1, 2)
 
 
-def strided_matmul(x, weight, bias):
+def strided_matmul(x, weight, bias):  # as unet1d.Conv1d._matmul_kernel, contiguous output included
     y = F.linear(im2col(x, KERNEL, 1, PADDING), weight.reshape(weight.shape[0], -1), bias)
-    return y.view(x.shape[0], -1, weight.shape[0]).transpose(1, 2)
+    return y.view(x.shape[0], -1, weight.shape[0]).transpose(1, 2).contiguous()
 
 
 VARIANTS = {

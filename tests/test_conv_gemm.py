@@ -1,5 +1,6 @@
-"""unet1d.Conv1d's matrix-multiply path equals nn.Conv1d in value and gradients, and the
-layer runs the kernel measured faster for each input shape (affordflow/nn/conv_kernel.py)."""
+"""unet1d.Conv1d's matrix-multiply path equals nn.Conv1d in value and gradients (and hands
+on contiguous ones), and the layer runs the kernel measured faster for each input shape
+(affordflow/nn/conv_kernel.py)."""
 
 import pytest
 import torch
@@ -31,6 +32,8 @@ def test_matches_conv1d_forward_and_backward(in_channels, out_channels, kernel, 
     expected = torch.autograd.grad(ref, (x, conv.weight, conv.bias), grad)
     for g, e in zip(got, expected):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-5)
+    # strided tensors would slow the elementwise ops around the layer, forward and backward
+    assert y.is_contiguous() and got[0].is_contiguous()
     # a drop-in: same parameters, same state_dict keys
     assert set(conv.state_dict()) == set(torch.nn.Conv1d(in_channels, out_channels, kernel).state_dict())
 

@@ -52,7 +52,9 @@ class Conv1d(nn.Conv1d):
     def _matmul_kernel(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
         (kernel,), (stride,), (padding,) = self.kernel_size, self.stride, self.padding
         y = F.linear(im2col(x, kernel, stride, padding), weight.reshape(self.out_channels, -1), bias)
-        return y.view(x.shape[0], -1, self.out_channels).transpose(1, 2)
+        # (B, T', C_out) -> (B, C_out, T'), copied: a strided output slows the elementwise
+        # ops after it (GroupNorm, FiLM, the skip sum) and their backward
+        return y.view(x.shape[0], -1, self.out_channels).transpose(1, 2).contiguous()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self._direct(x):
