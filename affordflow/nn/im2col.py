@@ -10,9 +10,10 @@ import torch.nn.functional as F
 class _ContiguousGradient(torch.autograd.Function):
     """Identity whose backward hands on a contiguous gradient.
 
-    The backward of im2col's views (transpose, unfold, pad) leaves x's gradient strided,
-    (B, C, T) with strides (T * C, 1, C) for a 1x1 layer; the elementwise backward ops it
-    then flows through are many times slower on such a layout (Mish's backward of a
+    For a 1x1 layer (the U-Net's skip connections) the backward of im2col's transpose
+    leaves x's gradient strided, (B, C, T) with strides (T * C, 1, C) (wider kernels'
+    unfold already returns it contiguous); the elementwise backward ops it then flows
+    through are many times slower on such a layout (Mish's backward of a
     (128, 256, 4) tensor: 3.7 ms strided, 0.27 ms contiguous, on a 2-core EPYC), while
     the copy costs about 0.04 ms."""
 
