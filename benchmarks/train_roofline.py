@@ -13,7 +13,7 @@ multiplies and convolutions; the elementwise work is not counted). The peak is a
 x 2048 product in the same dtype and thread count, run two ways: `torch.mm` (the BLAS torch
 was built with, MKL in the PyPI wheels) and a 1x1 convolution, which oneDNN computes. The
 two libraries need not agree: on a 2-core AMD EPYC with AVX-512, MKL's fp32 product ran at
-about half of oneDNN's, so `torch.mm` alone understates what the cores can do; the
+about two thirds of oneDNN's, so `torch.mm` alone understates what the cores can do; the
 convolutions' rate is read against the higher of the two. The op shares come from torch's
 profiler over `--rounds` x 5 steps (self CPU time; its overhead makes the profiled step
 slower than the timed one, so shares, not times, are what to read).
