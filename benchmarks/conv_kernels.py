@@ -25,7 +25,6 @@ import torch
 import torch.nn.functional as F
 
 from affordflow.nn import conv_kernel
-from affordflow.nn.im2col import im2col
 from affordflow.nn.unet1d import Conv1d
 
 KERNEL, PADDING = 5, 2
@@ -39,15 +38,9 @@ def unfold_matmul(x, weight, bias):
     return y.view(batch, length, -1).transpose(1, 2)
 
 
-def strided_matmul(x, weight, bias):  # as unet1d.Conv1d._matmul_kernel, contiguous output included
-    y = F.linear(im2col(x, KERNEL, 1, PADDING), weight.reshape(weight.shape[0], -1), bias)
-    return y.view(x.shape[0], -1, weight.shape[0]).transpose(1, 2).contiguous()
-
-
 VARIANTS = {
     "direct": lambda x, w, b: F.conv1d(x, w, b, padding=PADDING),
     "F.unfold": unfold_matmul,
-    "strided": strided_matmul,
 }
 
 
@@ -64,7 +57,10 @@ def bench(mode: str, channels: int, length: int, batch: int, rounds: int) -> dic
     weight = (torch.randn(channels, channels, KERNEL) / (channels * KERNEL) ** 0.5).requires_grad_(train)
     bias = torch.randn(channels).requires_grad_(train)
     x = torch.randn(batch, channels, length, requires_grad=train)
-    reference = VARIANTS["direct"](x, weight, bias)
+    conv = Conv1d(channels, channels, KERNEL, padding=PADDING)
+    conv.weight.requires_grad_(train)
+    variants = {**VARIANTS, "strided": conv._matmul_kernel}  # the layer's own matrix multiply
+    reference = variants["direct"](x, weight, bias)
     calls = max(3, int((2e4 if not train else 1.5e3) / (channels * batch ** 0.5)))
 
     def make_call(variant):
@@ -77,18 +73,16 @@ def bench(mode: str, channels: int, length: int, batch: int, rounds: int) -> dic
                     variant(x, weight, bias)
         return call
 
-    calls_of = {name: make_call(variant) for name, variant in VARIANTS.items()}
-    for name, variant in VARIANTS.items():  # same values, and a warm-up call
+    calls_of = {name: make_call(variant) for name, variant in variants.items()}
+    for name, variant in variants.items():  # same values, and a warm-up call
         with torch.no_grad():
             torch.testing.assert_close(variant(x, weight, bias), reference, rtol=1e-4, atol=1e-4)
         calls_of[name]()
-    runs = {name: [] for name in VARIANTS}
+    runs = {name: [] for name in variants}
     for _ in range(rounds):  # variants alternate within each round
         for name, call in calls_of.items():
             runs[name].append(time_call(call, calls))
     medians = {name: statistics.median(times) for name, times in runs.items()}
-    conv = Conv1d(channels, channels, KERNEL, padding=PADDING)
-    conv.weight.requires_grad_(train)
     with torch.enable_grad() if train else torch.no_grad():
         medians["picks"] = "matmul" if conv_kernel.use_matmul(conv, x, conv._direct_kernel, conv._matmul_kernel) else "direct"
     return medians
