@@ -30,7 +30,7 @@ from contextlib import contextmanager, nullcontext
 import torch
 import torch.nn.functional as F
 
-from train_roofline import make_step
+from train_roofline import make_step, median_seconds
 
 from affordflow.nn import im2col as im2col_module
 from affordflow.nn import unet1d
@@ -40,14 +40,7 @@ SHAPE = (128, 256, 4)
 
 
 def microseconds(fn, calls: int = 50) -> float:
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(calls):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e6 * statistics.median(times)
+    return 1e6 * median_seconds(fn, calls)
 
 
 def elementwise_rows(dtype: torch.dtype) -> dict[str, tuple[float, float]]:

@@ -75,16 +75,17 @@ def flops_per_step(loss) -> dict[str, float]:
             "convolution": counts.get("convolution", 0) + counts.get("convolution_backward", 0)}
 
 
-def _rate(product, flops: float, calls: int) -> float:
-    """FLOP/s of the median call (this machine's noise is 10-20% from call to call)."""
-    for _ in range(3):  # warm-up (oneDNN builds its primitive on the first call)
-        product()
+def median_seconds(fn, calls: int) -> float:
+    """Seconds of the median call after three warm-up calls (oneDNN builds its primitive on
+    the first; this machine's noise is 10-20% from call to call)."""
+    for _ in range(3):
+        fn()
     times = []
     for _ in range(calls):
         start = time.perf_counter()
-        product()
+        fn()
         times.append(time.perf_counter() - start)
-    return flops / statistics.median(times)
+    return statistics.median(times)
 
 
 def product_as_convolution(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -98,8 +99,8 @@ def peaks(dtype: torch.dtype, size: int = 2048, calls: int = 15) -> dict[str, fl
     a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
     rows, weight = product_as_convolution(a, b)
     flops = 2 * size**3
-    return {"torch.mm": _rate(lambda: a @ b, flops, calls),
-            "1x1 convolution": _rate(lambda: torch.nn.functional.conv1d(rows, weight), flops, calls)}
+    return {"torch.mm": flops / median_seconds(lambda: a @ b, calls),
+            "1x1 convolution": flops / median_seconds(lambda: torch.nn.functional.conv1d(rows, weight), calls)}
 
 
 def seconds_per_step(step, rounds: int, repeats: int = 10) -> float:
