@@ -78,7 +78,8 @@ class Policy(L.LightningModule):
             auto = for the flow and regression samplers on CPU, bf16 where the CPU has bf16
             matrix instructions (AMX or AVX-512 bf16), else int8 for a batch of 1 where the
             network has such layers and the CPU torch's x86 int8 kernels (where each was
-            measured faster and within tolerance), fp32 elsewhere. Training and validation always run the fp32 weights.
+            measured faster and within tolerance), fp32 elsewhere. Training and validation
+            always run the fp32 weights.
     """
 
     #: constructor arguments taken from the datamodule (fit.py links them)
