@@ -71,6 +71,10 @@ def use_matmul(conv: torch.nn.Conv1d, x: torch.Tensor, direct: Callable, matmul:
     Measures both on first sight of the key (layer, input shape and dtype, grad and
     autocast mode, intra-op threads); in grad mode the timed call is forward + backward on
     detached copies, so the measurement leaves no trace in the caller's graph."""
+    if torch.compiler.is_compiling():
+        # under torch.compile the compiler picks its own kernels; checked first, so a trace
+        # reads no environment and no choice table (either would break the graph at every layer)
+        return False
     chosen = setting()
     if chosen != "measure":
         return chosen == "matmul"
@@ -80,8 +84,6 @@ def use_matmul(conv: torch.nn.Conv1d, x: torch.Tensor, direct: Callable, matmul:
     key = _key(conv, x, training)
     if key in _choices:
         return _choices[key]
-    if torch.compiler.is_compiling():  # no timing inside a trace: the compiler picks its own kernels
-        return False
     weight, bias = conv.weight.detach(), None if conv.bias is None else conv.bias.detach()
     if training:
         inputs = [x.detach().requires_grad_(x.requires_grad), weight.requires_grad_(conv.weight.requires_grad)]
