@@ -42,6 +42,9 @@ INFERENCE_PRECISIONS = ("auto", "fp32", "bf16", "int8")
 #: paper-size U-Net (docs/performance.md); the diffusion samplers amplify the network's
 #: error past that, so "auto" keeps them in fp32
 LOWP_AUTO_SAMPLERS = ("flow", "regression")
+#: torch.compile modes for inference ("off": eager); "reduce-overhead" replays CUDA graphs on a GPU
+INFERENCE_COMPILE_MODES = ("off", "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+CUDA_GRAPH_MODES = ("reduce-overhead", "max-autotune")
 
 
 class Policy(L.LightningModule):
@@ -80,6 +83,14 @@ class Policy(L.LightningModule):
             network has such layers and the CPU torch's x86 int8 kernels (where each was
             measured faster and within tolerance), fp32 elsewhere. Training and validation
             always run the fp32 weights.
+        inference_compile: run `predict_chunk` / `predict_action` (rollouts, evaluate,
+            predict) through `torch.compile` with this mode: off (eager) | default |
+            reduce-overhead (on a GPU, each network call replays a CUDA graph) | max-autotune |
+            max-autotune-no-cudagraphs. The observation encoder and the network are
+            compiled on their first call (seconds to minutes), the sampler's loop and its
+            noise stay eager, so a seeded chunk is the eager one up to kernel rounding.
+            It compiles the fp32 weights: "auto" precision then means fp32, bf16 and int8
+            are refused. See docs/performance.md.
     """
 
     #: constructor arguments taken from the datamodule (fit.py links them)
@@ -107,6 +118,7 @@ class Policy(L.LightningModule):
         ema_max_decay: float = 0.9999,
         val_sample_batches: int = 1,
         inference_precision: str = "auto",
+        inference_compile: str = "off",
     ):
         super().__init__()
         self.save_hyperparameters()
@@ -129,6 +141,11 @@ class Policy(L.LightningModule):
         if inference_precision not in INFERENCE_PRECISIONS:
             raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {inference_precision!r}")
         self.inference_precision = inference_precision
+        if inference_compile not in INFERENCE_COMPILE_MODES:
+            raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {inference_compile!r}")
+        self.inference_compile = inference_compile
+        self._check_compile_precision()
+        self._compiled_modules: dict[int, tuple[nn.Module, nn.Module]] = {}  # id -> (module, compiled)
         # plain objects: never in the state_dict
         self._inference_copy = InferenceCopy()
         self._int8_copy = InferenceCopy(build=int8_inference_copy)
@@ -180,6 +197,9 @@ class Policy(L.LightningModule):
         one activation scale per call serves a larger batch worse)."""
         model = self._eval_model()
         precision = self.inference_precision
+        if self.inference_compile != "off":  # compiles the fp32 weights (see the class docstring)
+            self._check_compile_precision()
+            return model
         if precision == "auto":
             precision = "fp32"
             if self.device.type == "cpu" and self.hparams.sampler in LOWP_AUTO_SAMPLERS:
@@ -192,6 +212,24 @@ class Policy(L.LightningModule):
         if self.device.type != "cpu":
             raise ValueError(f"inference_precision={self.inference_precision!r} is for CPU inference; this policy is on {self.device}")
         return (self._int8_copy if precision == "int8" else self._inference_copy).get(model)
+
+    def _check_compile_precision(self) -> None:
+        if self.inference_compile != "off" and self.inference_precision not in ("auto", "fp32"):
+            raise ValueError(
+                f"inference_compile={self.inference_compile!r} compiles the fp32 weights, so it does not go with "
+                f"inference_precision={self.inference_precision!r}; use inference_precision=fp32 (or auto), "
+                "or inference_compile=off for the bf16 / int8 copies"
+            )
+
+    def _compiled(self, module: nn.Module) -> nn.Module:
+        """`module` under torch.compile with the `inference_compile` mode, wrapped once per
+        module object (the EMA average is updated in place, so its wrapper stays valid)."""
+        entry = self._compiled_modules.get(id(module))
+        if entry is None or entry[0] is not module:
+            mode = None if self.inference_compile == "default" else self.inference_compile
+            entry = (module, torch.compile(module, mode=mode))
+            self._compiled_modules[id(module)] = entry
+        return entry[1]
 
     def _has_int8_layers(self, model: nn.Module) -> bool:
         # the layer sizes are fixed for a model: walk it once, not per call
@@ -326,10 +364,17 @@ class Policy(L.LightningModule):
 
     # ------------------------------------------------------------- inference
     def _sample(self, obs: dict, model: nn.ModuleDict, num_steps: int | None = None,
-                generator: torch.Generator | None = None) -> torch.Tensor:
-        cond = model["obs_encoder"](self._normalize_obs(obs))
+                generator: torch.Generator | None = None, compiled: bool = False) -> torch.Tensor:
+        encoder, network = model["obs_encoder"], model["network"]
+        if compiled:
+            encoder, network = self._compiled(encoder), self._compiled(network)
+            if self.device.type == "cuda" and self.inference_compile in CUDA_GRAPH_MODES:
+                # a new chunk: outputs of the last one's graph replays may be overwritten
+                # (every chunk returned is made by eager ops after the network, never a replay's buffer)
+                torch.compiler.cudagraph_mark_step_begin()
+        cond = encoder(self._normalize_obs(obs))
         shape = (cond.shape[0], self.horizon, self.action_dim)
-        chunk = self.sampler.sample(model["network"], shape, cond, num_steps=num_steps, generator=generator)
+        chunk = self.sampler.sample(network, shape, cond, num_steps=num_steps, generator=generator)
         return self.normalizer.unnormalize("action", chunk)
 
     @torch.no_grad()
@@ -346,7 +391,8 @@ class Policy(L.LightningModule):
         if was_training:
             model.eval()
         try:
-            return self._sample(obs, model, num_steps=num_steps, generator=generator)
+            return self._sample(obs, model, num_steps=num_steps, generator=generator,
+                                compiled=self.inference_compile != "off")
         finally:
             if was_training:
                 model.train()
