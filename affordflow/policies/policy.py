@@ -145,8 +145,8 @@ class Policy(L.LightningModule):
             raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {inference_compile!r}")
         self.inference_compile = inference_compile
         self._check_compile_precision()
-        self._compiled_modules: dict[int, tuple[nn.Module, nn.Module]] = {}  # id -> (module, compiled)
         # plain objects: never in the state_dict
+        self._compiled_modules: dict[int, tuple[nn.Module, nn.Module]] = {}  # id -> (module, compiled)
         self._inference_copy = InferenceCopy()
         self._int8_copy = InferenceCopy(build=int8_inference_copy)
         self._int8_layers_of: tuple | None = None  # (model, whether it has layers the int8 copy converts)
