@@ -181,6 +181,7 @@ def parse_init_range(text: str | None):
 def build_parser() -> argparse.ArgumentParser:
     from affordflow.errors import ArgumentParser  # a bad command line is one line, exit 2
     from affordflow.envs.closed_loop import VECTOR_ENVS
+    from affordflow.policies.policy import INFERENCE_COMPILE_MODES, INFERENCE_PRECISIONS
 
     parser = ArgumentParser(prog="python -m affordflow.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--ckpt", required=True, type=Path, help="policy checkpoint (.ckpt)")
@@ -212,6 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", type=Path, default=None, help="write the results here (must not exist)")
     parser.add_argument("--videos", type=int, default=0, help="record this many first episodes (default: 0)")
     parser.add_argument("--video_dir", type=Path, default=Path("eval_videos"), help="default: ./eval_videos")
+    parser.add_argument("--inference_precision", choices=INFERENCE_PRECISIONS, default=None,
+                        help="weights the policy samples with on CPU (default: the checkpoint's; docs/performance.md)")
+    parser.add_argument("--inference_compile", choices=INFERENCE_COMPILE_MODES, default=None,
+                        help="torch.compile mode for sampling; reduce-overhead replays CUDA graphs on a GPU "
+                             "(default: the checkpoint's, normally off; docs/performance.md)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     return parser
 
@@ -236,6 +242,9 @@ def check_args(args: argparse.Namespace) -> dict:
             raise UserError(f"{flag} must be >= 1, got {value}")
     if args.overlap and args.vector_env != "async":
         raise UserError("--overlap pipelines async workers; add --vector_env async")
+    if args.inference_compile not in (None, "off") and args.inference_precision in ("bf16", "int8"):
+        raise UserError(f"--inference_compile {args.inference_compile} compiles the fp32 weights; it does not go with "
+                        f"--inference_precision {args.inference_precision} (use fp32 or auto)")
     if args.videos < 0:
         raise UserError(f"--videos must be >= 0, got {args.videos}")
     if args.threads is not None and args.threads < 1:
@@ -318,6 +327,10 @@ def main(argv: list[str] | None = None) -> dict:
     read_checkpoint(args.ckpt, expect=Policy)
     policy = Policy.load_from_checkpoint(str(args.ckpt), map_location=args.device)
     policy.eval()
+    try:
+        policy.set_inference_options(args.inference_precision, args.inference_compile)
+    except ValueError as error:
+        raise UserError(str(error)) from None
     console = Console()
     for note in configure_sampler(policy, args.sampler, sampler_kwargs, args.num_inference_steps, args.solver):
         console.print(note)

@@ -168,10 +168,26 @@ def test_adaptive_solver_needs_a_fixed_step_solver_for_a_step_count(ckpts, capsy
         ("flow", ["--overlap"], "add --vector_env async"),
         ("flow", ["--vector_env", "threads"], "invalid choice: 'threads'"),
         ("flow", ["--threads", "0"], "--threads must be >= 1"),
+        ("flow", ["--inference_compile", "fast"], "invalid choice: 'fast'"),
+        ("flow", ["--inference_compile", "default", "--inference_precision", "int8"], "compiles the fp32 weights"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(ckpts, capsys, ckpt, extra, message):
     assert message in _error(capsys, _args(ckpts[ckpt], *extra))
+
+
+def test_compiled_sampling_scores_as_eager_and_is_checked_against_the_checkpoint(tmp_path, ckpts, capsys):
+    eager = main(_args(ckpts["flow"], "--inference_precision", "fp32"))
+    compiled = main(_args(ckpts["flow"], "--inference_compile", "default"))
+    # the same noise per episode; compiled kernels round differently (~1e-6) on 16 env steps
+    assert compiled["mean_max_score"] == pytest.approx(eager["mean_max_score"], abs=1e-4)
+    capsys.readouterr()
+    # a checkpoint that samples with its bf16 copy: compiling it is refused after loading, in one line
+    policy = _policy("flow", num_inference_steps=2)
+    path = tmp_path / "bf16.ckpt"
+    torch.save({"state_dict": policy.state_dict(), "hyper_parameters": {**policy.hparams, "inference_precision": "bf16"},
+                "pytorch-lightning_version": lightning.__version__}, path)
+    assert "inference_precision=fp32" in _error(capsys, _args(path, "--inference_compile", "default"))
 
 
 def test_range_is_for_pusht_and_missing_ckpt(tmp_path, capsys):

@@ -80,6 +80,15 @@ def test_bad_compile_settings_fail_at_construction():
     policy.inference_precision = "int8"  # set after construction: refused at the call
     with pytest.raises(ValueError, match="inference_precision=fp32"):
         policy.predict_chunk({"agent_pos": torch.randn(1, 2, 2)})
+    # set_inference_options checks as the constructor does, and a refused call changes nothing
+    policy = small_policy(inference_precision="bf16")
+    with pytest.raises(ValueError, match="inference_precision=fp32"):
+        policy.set_inference_options(compile="reduce-overhead")
+    assert (policy.inference_precision, policy.inference_compile) == ("bf16", "off")
+    with pytest.raises(ValueError, match="inference_precision must be one of"):
+        policy.set_inference_options(precision="fp16")
+    policy.set_inference_options(precision="fp32", compile="reduce-overhead")
+    assert (policy.inference_precision, policy.inference_compile) == ("fp32", "reduce-overhead")
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a GPU")

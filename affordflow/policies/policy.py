@@ -138,13 +138,8 @@ class Policy(L.LightningModule):
         self.model = nn.ModuleDict({"obs_encoder": encoder, "network": net})
         self.sampler = SAMPLERS.build(sampler, sampler_kwargs)
         self.ema = EMA(self.model, power=ema_power, max_decay=ema_max_decay) if use_ema else None
-        if inference_precision not in INFERENCE_PRECISIONS:
-            raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {inference_precision!r}")
-        self.inference_precision = inference_precision
-        if inference_compile not in INFERENCE_COMPILE_MODES:
-            raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {inference_compile!r}")
-        self.inference_compile = inference_compile
-        self._check_compile_precision()
+        self.inference_precision, self.inference_compile = "auto", "off"
+        self.set_inference_options(inference_precision, inference_compile)
         # plain objects: never in the state_dict
         self._compiled_modules: dict[int, tuple[nn.Module, nn.Module]] = {}  # id -> (module, compiled)
         self._inference_copy = InferenceCopy()
@@ -212,6 +207,23 @@ class Policy(L.LightningModule):
         if self.device.type != "cpu":
             raise ValueError(f"inference_precision={self.inference_precision!r} is for CPU inference; this policy is on {self.device}")
         return (self._int8_copy if precision == "int8" else self._inference_copy).get(model)
+
+    def set_inference_options(self, precision: str | None = None, compile: str | None = None) -> None:
+        """Set `inference_precision` and / or `inference_compile` (None keeps the current
+        one), checked as the constructor checks them: e.g. on a loaded checkpoint, as
+        `affordflow.evaluate --inference_compile` does."""
+        if precision is not None and precision not in INFERENCE_PRECISIONS:
+            raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {precision!r}")
+        if compile is not None and compile not in INFERENCE_COMPILE_MODES:
+            raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {compile!r}")
+        old = self.inference_precision, self.inference_compile
+        self.inference_precision = old[0] if precision is None else precision
+        self.inference_compile = old[1] if compile is None else compile
+        try:
+            self._check_compile_precision()
+        except ValueError:
+            self.inference_precision, self.inference_compile = old  # nothing changed by a refused call
+            raise
 
     def _check_compile_precision(self) -> None:
         if self.inference_compile != "off" and self.inference_precision not in ("auto", "fp32"):
