@@ -100,10 +100,11 @@ def test_cuda_graph_chunks_match_eager_and_are_not_overwritten():
     def chunk(p: Policy, seed: int) -> torch.Tensor:
         return p.predict_chunk(obs, num_steps=4, generator=torch.Generator().manual_seed(seed))
 
-    first = chunk(policy, 1)
-    second = chunk(policy, 2)  # replays the same graphs: the first chunk must survive it
-    for _ in range(3):
-        chunk(policy, 3)
-    torch.testing.assert_close(first, chunk(eager, 1), rtol=0, atol=1e-3)  # TF32 convolutions on both sides
-    torch.testing.assert_close(second, chunk(eager, 2), rtol=0, atol=1e-3)
-    torch.testing.assert_close(first, chunk(policy, 1), rtol=0, atol=0)
+    with torch.backends.cudnn.flags(enabled=True, allow_tf32=False):  # fp32 convolutions on both sides
+        first = chunk(policy, 1)
+        second = chunk(policy, 2)  # replays the same graphs: the first chunk must survive it
+        for _ in range(3):
+            chunk(policy, 3)
+        torch.testing.assert_close(first, chunk(eager, 1), rtol=0, atol=1e-4)
+        torch.testing.assert_close(second, chunk(eager, 2), rtol=0, atol=1e-4)
+        torch.testing.assert_close(first, chunk(policy, 1), rtol=0, atol=0)
