@@ -234,6 +234,8 @@ def _json_object(text: str, flag: str) -> dict:
 
 def check_args(args: argparse.Namespace) -> dict:
     """Every check that needs no checkpoint, so bad input fails at once; returns env_kwargs."""
+    from affordflow.policies.policy import check_inference_options
+
     ENVS.get(args.env)
     env_kwargs = _json_object(args.env_kwargs, "--env_kwargs")
     for flag, value in (("--episodes", args.episodes), ("--replications", args.replications),
@@ -242,9 +244,8 @@ def check_args(args: argparse.Namespace) -> dict:
             raise UserError(f"{flag} must be >= 1, got {value}")
     if args.overlap and args.vector_env != "async":
         raise UserError("--overlap pipelines async workers; add --vector_env async")
-    if args.inference_compile not in (None, "off") and args.inference_precision in ("bf16", "int8"):
-        raise UserError(f"--inference_compile {args.inference_compile} compiles the fp32 weights; it does not go with "
-                        f"--inference_precision {args.inference_precision} (use fp32 or auto)")
+    # the pair given on the command line (the checkpoint's own values are checked once it is loaded)
+    check_inference_options(args.inference_precision or "auto", args.inference_compile or "off")
     if args.videos < 0:
         raise UserError(f"--videos must be >= 0, got {args.videos}")
     if args.threads is not None and args.threads < 1:
@@ -327,10 +328,7 @@ def main(argv: list[str] | None = None) -> dict:
     read_checkpoint(args.ckpt, expect=Policy)
     policy = Policy.load_from_checkpoint(str(args.ckpt), map_location=args.device)
     policy.eval()
-    try:
-        policy.set_inference_options(args.inference_precision, args.inference_compile)
-    except ValueError as error:
-        raise UserError(str(error)) from None
+    policy.set_inference_options(args.inference_precision, args.inference_compile)  # a ValueError: one line (run_cli)
     console = Console()
     for note in configure_sampler(policy, args.sampler, sampler_kwargs, args.num_inference_steps, args.solver):
         console.print(note)

@@ -47,6 +47,21 @@ INFERENCE_COMPILE_MODES = ("off", "default", "reduce-overhead", "max-autotune", 
 CUDA_GRAPH_MODES = ("reduce-overhead", "max-autotune")
 
 
+def check_inference_options(precision: str, compile: str) -> None:
+    """Raise ValueError unless `precision` and `compile` are known values that go together
+    (the compiled path runs the fp32 weights)."""
+    if precision not in INFERENCE_PRECISIONS:
+        raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {precision!r}")
+    if compile not in INFERENCE_COMPILE_MODES:
+        raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {compile!r}")
+    if compile != "off" and precision not in ("auto", "fp32"):
+        raise ValueError(
+            f"inference_compile={compile!r} compiles the fp32 weights, so it does not go with "
+            f"inference_precision={precision!r}; use inference_precision=fp32 (or auto), "
+            "or inference_compile=off for the bf16 / int8 copies"
+        )
+
+
 class Policy(L.LightningModule):
     """Observation encoder + network + sampler, trained on windows of demonstrations.
 
@@ -138,10 +153,9 @@ class Policy(L.LightningModule):
         self.model = nn.ModuleDict({"obs_encoder": encoder, "network": net})
         self.sampler = SAMPLERS.build(sampler, sampler_kwargs)
         self.ema = EMA(self.model, power=ema_power, max_decay=ema_max_decay) if use_ema else None
-        self.inference_precision, self.inference_compile = "auto", "off"
         self.set_inference_options(inference_precision, inference_compile)
         # plain objects: never in the state_dict
-        self._compiled_modules: dict[int, tuple[nn.Module, nn.Module]] = {}  # id -> (module, compiled)
+        self._compiled_modules: dict[nn.Module, nn.Module] = {}  # module -> its torch.compile wrapper
         self._inference_copy = InferenceCopy()
         self._int8_copy = InferenceCopy(build=int8_inference_copy)
         self._int8_layers_of: tuple | None = None  # (model, whether it has layers the int8 copy converts)
@@ -193,7 +207,7 @@ class Policy(L.LightningModule):
         model = self._eval_model()
         precision = self.inference_precision
         if self.inference_compile != "off":  # compiles the fp32 weights (see the class docstring)
-            self._check_compile_precision()
+            check_inference_options(precision, self.inference_compile)  # the attributes may be set directly
             return model
         if precision == "auto":
             precision = "fp32"
@@ -212,36 +226,18 @@ class Policy(L.LightningModule):
         """Set `inference_precision` and / or `inference_compile` (None keeps the current
         one), checked as the constructor checks them: e.g. on a loaded checkpoint, as
         `affordflow.evaluate --inference_compile` does."""
-        if precision is not None and precision not in INFERENCE_PRECISIONS:
-            raise ValueError(f"inference_precision must be one of {INFERENCE_PRECISIONS}, got {precision!r}")
-        if compile is not None and compile not in INFERENCE_COMPILE_MODES:
-            raise ValueError(f"inference_compile must be one of {INFERENCE_COMPILE_MODES}, got {compile!r}")
-        old = self.inference_precision, self.inference_compile
-        self.inference_precision = old[0] if precision is None else precision
-        self.inference_compile = old[1] if compile is None else compile
-        try:
-            self._check_compile_precision()
-        except ValueError:
-            self.inference_precision, self.inference_compile = old  # nothing changed by a refused call
-            raise
-
-    def _check_compile_precision(self) -> None:
-        if self.inference_compile != "off" and self.inference_precision not in ("auto", "fp32"):
-            raise ValueError(
-                f"inference_compile={self.inference_compile!r} compiles the fp32 weights, so it does not go with "
-                f"inference_precision={self.inference_precision!r}; use inference_precision=fp32 (or auto), "
-                "or inference_compile=off for the bf16 / int8 copies"
-            )
+        precision = self.inference_precision if precision is None else precision
+        compile = self.inference_compile if compile is None else compile
+        check_inference_options(precision, compile)  # before any change: a refused call changes nothing
+        self.inference_precision, self.inference_compile = precision, compile
 
     def _compiled(self, module: nn.Module) -> nn.Module:
         """`module` under torch.compile with the `inference_compile` mode, wrapped once per
         module object (the EMA average is updated in place, so its wrapper stays valid)."""
-        entry = self._compiled_modules.get(id(module))
-        if entry is None or entry[0] is not module:
+        if module not in self._compiled_modules:
             mode = None if self.inference_compile == "default" else self.inference_compile
-            entry = (module, torch.compile(module, mode=mode))
-            self._compiled_modules[id(module)] = entry
-        return entry[1]
+            self._compiled_modules[module] = torch.compile(module, mode=mode)
+        return self._compiled_modules[module]
 
     def _has_int8_layers(self, model: nn.Module) -> bool:
         # the layer sizes are fixed for a model: walk it once, not per call
