@@ -25,7 +25,7 @@ import statistics
 import time
 
 import torch
-from one_step_inference import PAPER_UNET, SHAPES, observation
+from one_step_inference import PAPER_UNET, SHAPES, identity_normalization, observation
 
 from affordflow.policies import Policy
 from affordflow.registry import NETWORKS
@@ -53,9 +53,7 @@ def build(sampler: str, size: str, mode: str, device: str) -> Policy:
     torch.manual_seed(0)  # the same weights in every variant and under both samplers
     policy = Policy(shapes=SHAPES, action_dim=2, network_kwargs=SIZES[size], sampler=sampler,
                     sampler_kwargs={}, use_ema=False, inference_precision="fp32", inference_compile=mode)
-    # identity normalization, so differences read in normalized units
-    policy.normalizer.fit({key: torch.tensor([[-1.0] * d[0], [1.0] * d[0]]) for key, d in {**SHAPES, "action": [2]}.items()})
-    return policy.to(device).eval()
+    return identity_normalization(policy).to(device).eval()
 
 
 def chunk_seconds(policy: Policy, obs: dict, steps: int, calls: int) -> float:
@@ -101,7 +99,7 @@ def main() -> None:
             first[name] = time.perf_counter() - start
         reference = policies["eager"].predict_chunk(obs, num_steps=steps, generator=torch.Generator().manual_seed(0))
         diff = {name: float((policy.predict_chunk(obs, num_steps=steps, generator=torch.Generator().manual_seed(0))
-                             - reference).abs().max()) for name, policy in policies.items()}
+                             - reference).abs().max()) for name, policy in policies.items() if name != "eager"}
         times = {name: [] for name in policies}
         for _ in range(args.rounds):
             for name, policy in policies.items():

@@ -42,10 +42,15 @@ def build(sampler: str, ckpt: str | None) -> Policy:
         policy = Policy.load_from_checkpoint(ckpt, map_location="cpu", sampler=sampler, sampler_kwargs={})
     else:
         torch.manual_seed(0)
-        policy = Policy(shapes=SHAPES, action_dim=2, network_kwargs=PAPER_UNET, sampler=sampler)
-        # identity normalization, so chunk errors read in normalized units
-        policy.normalizer.fit({key: torch.tensor([[-1.0] * d[0], [1.0] * d[0]]) for key, d in {**SHAPES, "action": [2]}.items()})
+        policy = identity_normalization(Policy(shapes=SHAPES, action_dim=2, network_kwargs=PAPER_UNET, sampler=sampler))
     return policy.eval()
+
+
+def identity_normalization(policy: Policy) -> Policy:
+    """`policy` with its normalizer fitted to [-1, 1] for every key: chunk errors then read
+    in normalized units."""
+    policy.normalizer.fit({key: torch.tensor([[-1.0] * d[0], [1.0] * d[0]]) for key, d in {**SHAPES, "action": [2]}.items()})
+    return policy
 
 
 def observation(policy: Policy, batch: int) -> dict[str, torch.Tensor]:
